@@ -1,0 +1,165 @@
+"""The ``mjx-reorient`` command line.
+
+Every :class:`~mjx_reorient.errors.ReorientError` becomes one line on stderr and a non-zero exit
+(2 for bad input, 1 for a failed plan or check); a traceback means a bug.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+import time
+from pathlib import Path
+
+os.environ.setdefault("MUJOCO_GL", "osmesa")
+os.environ.setdefault("PYOPENGL_PLATFORM", os.environ["MUJOCO_GL"])
+os.environ.setdefault("XLA_FLAGS", "--xla_cpu_use_fusion_emitters=false")
+
+from mjx_reorient.errors import ReorientError  # noqa: E402
+
+__all__ = ["main"]
+
+
+def _fmt_pose(p) -> str:
+    return "[" + ", ".join(f"{v:+.4f}" for v in p) + "]"
+
+
+def cmd_scene(args) -> int:
+    from mjx_reorient.problem import load_problem
+    from mjx_reorient.scene import write_scene_xml
+
+    problem = load_problem(args.problem)
+    out = write_scene_xml(problem, args.out)
+    print(f"wrote {out}")
+    return 0
+
+
+def cmd_sample_problem(args) -> int:
+    from mjx_reorient.problem import SampleConfig, sample_problem, save_problem
+
+    problem = sample_problem(args.seed, SampleConfig(n_clutter=args.clutter), object_name=args.object)
+    out = Path(args.out)
+    path = save_problem(problem, out / "problem.json" if out.suffix != ".json" else out)
+    print(f"wrote {path} (object {problem.object_source.get('library')}, {len(problem.clutter)} clutter)")
+    return 0
+
+
+def cmd_candidates(args) -> int:
+    from mjx_reorient.placements import candidate_poses
+    from mjx_reorient.problem import load_problem
+
+    problem = load_problem(args.problem)
+    poses = candidate_poses(problem.obj, problem.start_pose, problem.goal_pose, problem.table.height, m=args.m, n=args.n)
+    if args.json:
+        print(json.dumps([[float(v) for v in p] for p in poses]))
+    else:
+        _print_candidates(poses)
+    return 0
+
+
+def _print_candidates(poses) -> None:
+    print(f"{len(poses)} candidate poses ([x, y, z, qw, qx, qy, qz]; last = goal):")
+    for i, p in enumerate(poses):
+        tag = "goal" if i == len(poses) - 1 else f"{i:4d}"
+        print(f"  {tag:>4}  {_fmt_pose(p)}")
+
+
+def cmd_demo(args) -> int:
+    from mjx_reorient.placements import candidate_poses
+    from mjx_reorient.problem import SampleConfig, sample_problem, save_problem
+    from mjx_reorient.render import render_png
+    from mjx_reorient.scene import Scene, write_scene_xml
+
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    t0 = time.perf_counter()
+    problem = sample_problem(args.seed, SampleConfig(n_clutter=args.clutter))
+    t1 = time.perf_counter()
+    scene = Scene(problem)
+    t2 = time.perf_counter()
+    poses = candidate_poses(problem.obj, problem.start_pose, problem.goal_pose, problem.table.height)
+    t3 = time.perf_counter()
+    print(f"problem (seed {args.seed}): object {problem.object_source['library']}, {len(problem.clutter)} clutter items")
+    print(f"  start {_fmt_pose(problem.start_pose)}")
+    print(f"  goal  {_fmt_pose(problem.goal_pose)}")
+    _print_candidates(poses)
+    save_problem(problem, out / "problem.json")
+    write_scene_xml(problem, out / "scene.xml")
+    png = render_png(scene.model, scene.data, out / "scene.png")
+    print(
+        f"timing: sample problem {t1 - t0:.2f} s, build scene {t2 - t1:.2f} s, candidates {t3 - t2:.2f} s"
+    )
+    print(f"wrote {out / 'problem.json'}, {out / 'scene.xml'}, {png}")
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="mjx-reorient",
+        description="Plan how a Franka Panda moves an object to a 6-DoF goal pose on a table (MuJoCo/MJX).",
+    )
+    sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+
+    p = sub.add_parser("demo", help="sample a problem, print its candidate poses, render the scene")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--clutter", type=int, default=5, help="number of clutter objects")
+    p.add_argument("--out", default="out/demo", help="output directory")
+    p.set_defaults(func=cmd_demo)
+
+    p = sub.add_parser("scene", help="write the complete MJCF of a problem (meshes beside it)")
+    p.add_argument("problem", help="problem JSON (format mjx_reorient.problem/1)")
+    p.add_argument("--out", required=True, help="output .xml path")
+    p.set_defaults(func=cmd_scene)
+
+    p = sub.add_parser("sample-problem", help="write a random valid problem from the object library")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--out", required=True, help="output directory (or .json path)")
+    p.add_argument("--clutter", type=int, default=5, help="number of clutter objects")
+    p.add_argument("--object", default=None, help="library object name (default: random)")
+    p.set_defaults(func=cmd_sample_problem)
+
+    p = sub.add_parser("candidates", help="print the reorientation pose candidates of a problem")
+    p.add_argument("problem")
+    p.add_argument("--m", type=int, default=5, help="number of stable normals")
+    p.add_argument("--n", type=int, default=6, help="rotations about each normal")
+    p.add_argument("--json", action="store_true", help="print as JSON")
+    p.set_defaults(func=cmd_candidates)
+
+    for register in _extensions():
+        register(sub)
+    return parser
+
+
+def _extensions():
+    """Subcommands of later pipeline stages, registered by their modules."""
+    import importlib
+
+    regs = []
+    for name in ("mjx_reorient.cli_plan", "mjx_reorient.cli_labels"):
+        try:
+            mod = importlib.import_module(name)
+        except ModuleNotFoundError as e:
+            if e.name != name:
+                raise
+            continue
+        regs.append(mod.register)
+    return regs
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        return int(args.func(args) or 0)
+    except ReorientError as e:
+        print(f"mjx-reorient {args.command}: error: {e}", file=sys.stderr)
+        return e.exit_code
+    except KeyboardInterrupt:
+        print(f"mjx-reorient {args.command}: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())
