@@ -1,0 +1,567 @@
+"""Objects to reorient: a procedural household library and user meshes, and their MuJoCo bodies.
+
+An :class:`ObjectModel` holds the true surface (``mesh``) and convex collision pieces (``hulls``,
+each with at most :data:`MAX_HULL_VERTICES` vertices so MJX can collide them) in the object's own
+frame, in metres. Library objects are generated from fixed parameters and seeds (no files); their
+frame has its origin at the centre of mass and axes aligned with the shape. User meshes
+(:func:`load_mesh_object`) keep their own frame: a pose in a problem file is the pose of the
+mesh's frame after scaling.
+"""
+
+from __future__ import annotations
+
+import functools
+import os
+from dataclasses import dataclass, field
+
+import mujoco
+import numpy as np
+import trimesh
+
+from mjx_reorient.errors import InvalidMesh
+from mjx_reorient.geometry import check_pose, matrix_to_quat
+
+__all__ = [
+    "MAX_HULL_VERTICES",
+    "ObjectModel",
+    "library_names",
+    "load_library_object",
+    "build_library_object",
+    "load_mesh_object",
+    "reduce_hull",
+    "add_object_to_spec",
+]
+
+MAX_HULL_VERTICES = 64
+"""Most vertices of one convex collision piece (MJX's ``maxhullvert`` limit)."""
+
+DENSITY = 650.0
+"""Household density in [kg/m^3] used to turn a volume into a mass."""
+
+MASS_RANGE = (0.03, 0.6)
+"""Masses in [kg] are clipped to this range so the Panda can lift every object."""
+
+MAX_VISUAL_FACES = 5000
+"""Meshes with more faces are coarsened (vertex clustering) before becoming a visual geom."""
+
+
+@dataclass(frozen=True, eq=False)
+class ObjectModel:
+    """A rigid object: true surface, convex collision pieces and mass properties.
+
+    All geometry is in the object's frame, in [m].
+    """
+
+    name: str
+    """Identifier, e.g. ``"mug_03"`` or a mesh file's stem."""
+    mesh: trimesh.Trimesh
+    """The visual / true surface."""
+    hulls: tuple[trimesh.Trimesh, ...]
+    """Convex collision pieces, each with <= 64 vertices and positive volume."""
+    mass: float
+    """Mass in [kg]."""
+    com: np.ndarray
+    """Centre of mass, shape (3,), [m]."""
+    inertia: np.ndarray
+    """Inertia tensor about ``com`` in object-frame axes, shape (3, 3), [kg m^2]."""
+    category: str = "mesh"
+    """Shape family (``"box"``, ``"mug"``, ...) or ``"mesh"`` for user files."""
+    support: np.ndarray = field(default=None)  # type: ignore[assignment]
+    """Vertices of the convex hull of all collision and surface points, shape (V, 3): the
+    lowest point of the object in any orientation is one of them."""
+
+    @property
+    def bounds(self) -> np.ndarray:
+        """Axis-aligned bounds of collision pieces and mesh, shape (2, 3), [m]."""
+        return np.stack([self.support.min(axis=0), self.support.max(axis=0)])
+
+    @property
+    def extents(self) -> np.ndarray:
+        """Axis-aligned box size, shape (3,), [m]."""
+        b = self.bounds
+        return b[1] - b[0]
+
+    @property
+    def hull_vertices(self) -> np.ndarray:
+        """All collision-piece vertices stacked, shape (N, 3), [m]."""
+        return np.concatenate([np.asarray(h.vertices) for h in self.hulls])
+
+
+# ---------------------------------------------------------------------------------------------
+# Convex pieces
+
+
+def _convex(points: np.ndarray) -> trimesh.Trimesh:
+    """Convex hull of points as a watertight, outward-oriented mesh."""
+    hull = trimesh.convex.convex_hull(np.asarray(points, dtype=float))
+    return trimesh.Trimesh(vertices=hull.vertices, faces=hull.faces, process=True)
+
+
+def _farthest_points(points: np.ndarray, k: int) -> np.ndarray:
+    """Indices of ``k`` points chosen by farthest-point sampling (deterministic start)."""
+    centre = points.mean(axis=0)
+    first = int(np.argmax(np.linalg.norm(points - centre, axis=1)))
+    chosen = [first]
+    dist = np.linalg.norm(points - points[first], axis=1)
+    for _ in range(k - 1):
+        nxt = int(np.argmax(dist))
+        chosen.append(nxt)
+        dist = np.minimum(dist, np.linalg.norm(points - points[nxt], axis=1))
+    return np.asarray(chosen)
+
+
+def reduce_hull(points: np.ndarray, max_vertices: int = MAX_HULL_VERTICES) -> trimesh.Trimesh:
+    """A convex piece with at most ``max_vertices`` vertices that covers ``points``.
+
+    Takes the hull of a farthest-point subset of the hull vertices, then scales it about its
+    centroid just enough that every input point is inside (conservative collision geometry).
+
+    Args:
+        points: shape (N, 3), [m].
+        max_vertices: vertex budget of the result.
+    """
+    hull = _convex(points)
+    if len(hull.vertices) <= max_vertices:
+        return hull
+    verts = np.asarray(hull.vertices)
+    k = max_vertices
+    while True:
+        piece = _convex(verts[_farthest_points(verts, k)])
+        if len(piece.vertices) <= max_vertices:
+            break
+        k -= 4
+    centre = piece.centroid
+    normals = np.asarray(piece.face_normals)
+    offsets = np.einsum("ij,ij->i", normals, piece.triangles_center) - normals @ centre
+    reach = (verts - centre) @ normals.T / np.maximum(offsets, 1e-12)
+    scale = max(1.0, float(reach.max()))
+    return _convex((np.asarray(piece.vertices) - centre) * scale + centre)
+
+
+def _mass_properties(pieces, density: float):
+    """Volume [m^3], centre of mass (3,) and inertia about it (3, 3) of disjoint convex pieces."""
+    vols = np.array([p.volume for p in pieces])
+    coms = np.array([p.center_mass for p in pieces])
+    volume = float(vols.sum())
+    com = (vols[:, None] * coms).sum(axis=0) / volume
+    inertia = np.zeros((3, 3))
+    for p, v, c in zip(pieces, vols, coms, strict=True):
+        d = c - com
+        # trimesh's moment_inertia is for unit density about the piece's own centre of mass.
+        inertia += density * (
+            np.asarray(p.moment_inertia) + v * (d @ d * np.eye(3) - np.outer(d, d))
+        )
+    return volume, com, inertia
+
+
+def _finish(name, category, mesh, hulls, com, inertia_per_density, volume) -> ObjectModel:
+    mass = float(np.clip(DENSITY * volume, *MASS_RANGE))
+    inertia = inertia_per_density * (mass / volume)
+    pts = np.concatenate([np.asarray(mesh.vertices)] + [np.asarray(h.vertices) for h in hulls])
+    support = np.asarray(_convex(pts).vertices)
+    for h in hulls:
+        h.vertices.flags.writeable = False
+    return ObjectModel(
+        name=name,
+        mesh=mesh,
+        hulls=tuple(hulls),
+        mass=mass,
+        com=np.asarray(com, dtype=float),
+        inertia=inertia,
+        category=category,
+        support=support,
+    )
+
+
+# ---------------------------------------------------------------------------------------------
+# Procedural primitives (point sets whose convex hull is the piece)
+
+
+def _box_pts(sx, sy, sz, centre=(0.0, 0.0, 0.0)):
+    corners = np.array([[x, y, z] for x in (-1, 1) for y in (-1, 1) for z in (-1, 1)], float)
+    return corners * np.array([sx, sy, sz]) / 2.0 + np.asarray(centre)
+
+
+def _ring(r, z, sections, phase=0.0):
+    a = 2.0 * np.pi * np.arange(sections) / sections + phase
+    return np.stack([r * np.cos(a), r * np.sin(a), np.full(sections, z)], axis=1)
+
+
+def _frustum_pts(r0, r1, z0, z1, sections):
+    """Truncated cone (cylinder if r0 == r1, cone if r1 == 0) along z from z0 to z1."""
+    top = _ring(r1, z1, sections) if r1 > 0 else np.array([[0.0, 0.0, z1]])
+    return np.concatenate([_ring(r0, z0, sections), top])
+
+
+def _capsule_pts(r, length, sections=12):
+    """A pill along z: cylinder of ``length`` with hemispherical ends, <= 50 points."""
+    pts = [np.array([[0.0, 0.0, length / 2 + r], [0.0, 0.0, -length / 2 - r]])]
+    for lat in (np.pi / 4,):  # one ring per hemisphere, plus the two equator rings below
+        rr, dz = r * np.cos(lat), r * np.sin(lat)
+        pts += [_ring(rr, length / 2 + dz, sections), _ring(rr, -length / 2 - dz, sections)]
+    pts += [_ring(r, length / 2, sections), _ring(r, -length / 2, sections)]
+    return np.concatenate(pts)
+
+
+def _blob_pts(rng, radii, n=40):
+    """Random points on a bumpy ellipsoid."""
+    d = rng.normal(size=(n, 3))
+    d /= np.linalg.norm(d, axis=1, keepdims=True)
+    bump = 1.0 + 0.15 * rng.uniform(-1.0, 1.0, size=(n, 1))
+    return d * bump * np.asarray(radii)
+
+
+def _u(rng, lo, hi):
+    return float(rng.uniform(lo, hi))
+
+
+def _gen_box(rng, i):
+    kind = i % 4
+    if kind == 0:  # flat: books, boxes of tea
+        dims = (_u(rng, 0.08, 0.2), _u(rng, 0.05, 0.14), _u(rng, 0.015, 0.04))
+    elif kind == 1:  # cube-ish
+        a = _u(rng, 0.035, 0.065)
+        dims = (a * _u(rng, 0.9, 1.15), a * _u(rng, 0.9, 1.15), a * _u(rng, 0.85, 1.1))
+    elif kind == 2:  # long bars
+        dims = (_u(rng, 0.12, 0.24), _u(rng, 0.025, 0.05), _u(rng, 0.025, 0.05))
+    else:  # upright cartons
+        dims = (_u(rng, 0.04, 0.07), _u(rng, 0.05, 0.1), _u(rng, 0.1, 0.2))
+    return [_box_pts(*dims)]
+
+
+def _gen_cylinder(rng, i):
+    sections = 20
+    if i % 3 == 2:  # discs / tins
+        r, h = _u(rng, 0.04, 0.06), _u(rng, 0.02, 0.04)
+    else:  # cans, jars, rods
+        r, h = _u(rng, 0.015, 0.035), _u(rng, 0.04, 0.2)
+    return [_frustum_pts(r, r, -h / 2, h / 2, sections)]
+
+
+def _gen_bottle(rng, i):
+    r, h = _u(rng, 0.02, 0.034), _u(rng, 0.08, 0.15)
+    rn, hs, hn = _u(rng, 0.009, 0.014), _u(rng, 0.015, 0.03), _u(rng, 0.015, 0.04)
+    s = 16
+    return [
+        _frustum_pts(r, r, 0.0, h, s),
+        _frustum_pts(r, rn, h, h + hs, s),
+        _frustum_pts(rn, rn, h + hs, h + hs + hn, s),
+    ]
+
+
+def _gen_mug(rng, i):
+    r, h = _u(rng, 0.028, 0.035), _u(rng, 0.06, 0.1)
+    s = 20
+    body = _frustum_pts(r, r, 0.0, h, s)
+    reach, bar, th = _u(rng, 0.02, 0.03), _u(rng, 0.006, 0.01), _u(rng, 0.008, 0.012)
+    x0 = r * np.cos(np.pi / s)  # inner face of the handle sits on the polygon's flat side
+    lo, hi = _u(rng, 0.12, 0.2) * h, _u(rng, 0.8, 0.88) * h
+    arm_len = reach
+    top = _box_pts(arm_len, th, bar, (x0 + arm_len / 2, 0.0, hi - bar / 2))
+    bottom = _box_pts(arm_len, th, bar, (x0 + arm_len / 2, 0.0, lo + bar / 2))
+    upright = _box_pts(bar, th, hi - lo - 2 * bar, (x0 + arm_len + bar / 2, 0.0, (lo + hi) / 2))
+    return [body, top, bottom, upright]
+
+
+def _gen_cone(rng, i):
+    r0, h = _u(rng, 0.022, 0.034), _u(rng, 0.05, 0.14)
+    r1 = 0.0 if i % 2 == 0 else r0 * _u(rng, 0.35, 0.7)  # cones and truncated cones (cups)
+    if i % 4 == 3:
+        r0, r1 = r1, r0  # upside-down truncated cone (a cup)
+    return [_frustum_pts(r0, r1, 0.0, h, 20)]
+
+
+def _gen_lshape(rng, i):
+    L, t, w = _u(rng, 0.08, 0.16), _u(rng, 0.02, 0.035), _u(rng, 0.025, 0.06)
+    H = _u(rng, 0.05, 0.12)
+    base = _box_pts(L, w, t, (L / 2, 0.0, t / 2))
+    leg = _box_pts(t, w, H - t, (t / 2, 0.0, t + (H - t) / 2))
+    return [base, leg]
+
+
+def _gen_tshape(rng, i):
+    L, t, w = _u(rng, 0.08, 0.16), _u(rng, 0.02, 0.035), _u(rng, 0.025, 0.05)
+    H = _u(rng, 0.05, 0.12)
+    bar = _box_pts(L, w, t, (0.0, 0.0, H - t / 2))
+    stem = _box_pts(t, w, H - t, (0.0, 0.0, (H - t) / 2))
+    return [bar, stem]
+
+
+def _gen_wedge(rng, i):
+    a, b, w = _u(rng, 0.06, 0.15), _u(rng, 0.02, 0.06), _u(rng, 0.03, 0.07)
+    tri = np.array([[0.0, 0.0], [a, 0.0], [0.0 if i % 2 == 0 else a * 0.5, b]])
+    pts = [[x, y, z] for x, z in tri for y in (-w / 2, w / 2)]
+    return [np.array(pts)]
+
+
+def _gen_prism(rng, i):
+    sides = (3, 5, 6)[i % 3]
+    r, h = _u(rng, 0.015, 0.035), _u(rng, 0.05, 0.2)
+    return [_frustum_pts(r, r, -h / 2, h / 2, sides)]
+
+
+def _gen_pyramid(rng, i):
+    r, h = _u(rng, 0.025, 0.034), _u(rng, 0.04, 0.1)
+    sides = 4 if i % 2 == 0 else 3
+    return [_frustum_pts(r, 0.0, 0.0, h, sides)]
+
+
+def _gen_blob(rng, i):
+    radii = (_u(rng, 0.02, 0.07), _u(rng, 0.02, 0.05), _u(rng, 0.018, 0.034))
+    return [_blob_pts(rng, radii)]
+
+
+def _gen_pill(rng, i):
+    r, length = _u(rng, 0.01, 0.03), _u(rng, 0.02, 0.12)
+    return [_capsule_pts(r, length)]
+
+
+# category -> (generator, count); the count sets how many names of that family exist.
+_FAMILIES = {
+    "box": (_gen_box, 20),
+    "cylinder": (_gen_cylinder, 12),
+    "bottle": (_gen_bottle, 10),
+    "mug": (_gen_mug, 8),
+    "cone": (_gen_cone, 8),
+    "lshape": (_gen_lshape, 8),
+    "tshape": (_gen_tshape, 6),
+    "wedge": (_gen_wedge, 8),
+    "prism": (_gen_prism, 6),
+    "pyramid": (_gen_pyramid, 4),
+    "blob": (_gen_blob, 10),
+    "pill": (_gen_pill, 6),
+}
+
+
+@functools.lru_cache(maxsize=1)
+def library_names() -> list[str]:
+    """Names of the library objects, sorted (``box_00`` ... ``wedge_07``)."""
+    return sorted(f"{cat}_{i:02d}" for cat, (_, n) in _FAMILIES.items() for i in range(n))
+
+
+def _parse_name(name: str) -> tuple[str, int]:
+    cat, _, idx = str(name).rpartition("_")
+    if cat in _FAMILIES and idx.isdigit() and int(idx) < _FAMILIES[cat][1] and len(idx) == 2:
+        return cat, int(idx)
+    ranges = ", ".join(f"{c}_00..{c}_{n - 1:02d}" for c, (_, n) in _FAMILIES.items())
+    raise InvalidMesh(f"unknown library object {name!r}; valid names: {ranges}")
+
+
+def build_library_object(name: str) -> ObjectModel:
+    """Build a library object from its fixed parameters (uncached; see :func:`load_library_object`).
+
+    Raises:
+        InvalidMesh: if ``name`` is not a library name.
+    """
+    cat, idx = _parse_name(name)
+    gen, _ = _FAMILIES[cat]
+    # One generator per object, seeded from its family and index: stable across runs and
+    # independent of which other objects were built.
+    seed = [sorted(_FAMILIES).index(cat), idx, 20261212]
+    rng = np.random.default_rng(seed)
+    pieces = [_convex(p) for p in gen(rng, idx)]
+    volume, com, inertia = _mass_properties(pieces, 1.0)
+    for p in pieces:
+        p.apply_translation(-com)
+    mesh = trimesh.util.concatenate(pieces) if len(pieces) > 1 else pieces[0].copy()
+    return _finish(name, cat, mesh, pieces, np.zeros(3), inertia, volume)
+
+
+@functools.cache
+def load_library_object(name: str) -> ObjectModel:
+    """The library object ``name`` (cached; treat the returned meshes as read-only).
+
+    Raises:
+        InvalidMesh: if ``name`` is not a library name; the message lists valid ones.
+    """
+    return build_library_object(name)
+
+
+# ---------------------------------------------------------------------------------------------
+# User meshes
+
+
+def _read_mesh(path: str) -> trimesh.Trimesh:
+    ext = os.path.splitext(path)[1].lower().lstrip(".")
+    attempts = [{"skip_materials": True}, {}] if ext == "obj" else [{}]
+    last = None
+    for kwargs in attempts:
+        try:
+            loaded = trimesh.load(path, force="mesh", process=False, **kwargs)
+            break
+        except Exception as exc:  # noqa: BLE001 - trimesh raises many kinds on bad files
+            last = exc
+    else:
+        raise InvalidMesh(f"{path}: cannot parse mesh file ({type(last).__name__}: {last})")
+    if isinstance(loaded, trimesh.Scene):  # force='mesh' normally merges; be safe
+        geoms = [g for g in loaded.dump() if isinstance(g, trimesh.Trimesh)]
+        loaded = trimesh.util.concatenate(geoms) if geoms else trimesh.Trimesh()
+    if not isinstance(loaded, trimesh.Trimesh):
+        raise InvalidMesh(f"{path}: file holds no triangle mesh (got {type(loaded).__name__})")
+    return loaded
+
+
+def load_mesh_object(path, scale: float = 1.0, name: str | None = None) -> ObjectModel:
+    """Load a user's OBJ / STL / PLY as an object, keeping the file's frame (no recentring).
+
+    Args:
+        path: mesh file; OBJ materials and textures are ignored (missing ones are fine).
+        scale: uniform factor applied to the vertices (e.g. 0.001 for a file in mm).
+        name: object name; defaults to the file's stem.
+
+    Collision geometry is the convex hull of the mesh reduced to <= 64 vertices, grown slightly
+    so it covers every vertex; non-watertight meshes get the same treatment.
+
+    Raises:
+        InvalidMesh: missing or unparseable file, no faces, NaN / infinite vertices, zero volume,
+            or a scale that is not a positive finite number.
+    """
+    path = os.fspath(path)
+    try:
+        scale = float(scale)
+    except (TypeError, ValueError):
+        raise InvalidMesh(f"{path}: scale must be a positive number, got {scale!r}") from None
+    if not np.isfinite(scale) or scale <= 0:
+        raise InvalidMesh(f"{path}: scale must be a positive finite number, got {scale}")
+    if not os.path.isfile(path):
+        raise InvalidMesh(f"{path}: mesh file not found")
+    raw = _read_mesh(path)
+    verts = np.asarray(raw.vertices, dtype=float)
+    faces = np.asarray(raw.faces)
+    if len(faces) == 0 or len(verts) < 4:
+        raise InvalidMesh(f"{path}: mesh has no faces (empty or unparseable file)")
+    if not np.all(np.isfinite(verts)):
+        raise InvalidMesh(f"{path}: mesh has NaN or infinite vertex coordinates")
+    used = np.unique(faces.reshape(-1))
+    if used.max() >= len(verts):
+        raise InvalidMesh(f"{path}: faces index vertices that do not exist")
+    mesh = trimesh.Trimesh(vertices=verts * scale, faces=faces, process=True)
+    pts = np.asarray(mesh.vertices)
+    extent = float(np.ptp(pts, axis=0).max())
+    try:
+        with np.errstate(invalid="ignore", divide="ignore"):
+            hull = _convex(pts)
+            hull_volume = float(hull.volume)
+    except Exception:  # noqa: BLE001 - qhull fails on flat / degenerate input
+        hull_volume = 0.0
+    if extent <= 0 or hull_volume <= 1e-6 * extent**3:
+        raise InvalidMesh(
+            f"{path}: mesh has zero volume (flat or degenerate: all points coplanar?)"
+        )
+    piece = reduce_hull(np.asarray(hull.vertices))
+    if mesh.is_watertight and mesh.is_volume and mesh.volume > 1e-6 * extent**3:
+        volume, com = float(mesh.volume), np.asarray(mesh.center_mass)
+        inertia = np.asarray(mesh.moment_inertia)  # unit density, about com
+    else:
+        volume, com = hull_volume, np.asarray(hull.center_mass)
+        inertia = np.asarray(hull.moment_inertia)
+    stem = os.path.splitext(os.path.basename(path))[0]
+    return _finish(name or stem, "mesh", mesh, [piece], com, inertia, volume)
+
+
+# ---------------------------------------------------------------------------------------------
+# MuJoCo
+
+
+def _coarsen(mesh: trimesh.Trimesh, max_faces: int) -> trimesh.Trimesh:
+    """Vertex-clustering decimation for display: merge vertices on a grid until few faces remain."""
+    verts, faces = np.asarray(mesh.vertices), np.asarray(mesh.faces)
+    cells = 64
+    while True:
+        size = np.ptp(verts, axis=0).max() / cells
+        keys = np.floor((verts - verts.min(axis=0)) / size).astype(np.int64)
+        _, inv = np.unique(keys, axis=0, return_inverse=True)
+        inv = inv.reshape(-1)
+        f = inv[faces]
+        f = f[(f[:, 0] != f[:, 1]) & (f[:, 1] != f[:, 2]) & (f[:, 0] != f[:, 2])]
+        if len(f) <= max_faces or cells <= 8:
+            break
+        cells //= 2
+    counts = np.bincount(inv)
+    new_v = np.zeros((counts.size, 3))
+    np.add.at(new_v, inv, verts)
+    new_v /= np.maximum(counts, 1)[:, None]
+    return trimesh.Trimesh(vertices=new_v, faces=f, process=True)
+
+
+def add_object_to_spec(
+    spec: mujoco.MjSpec,
+    obj: ObjectModel,
+    body_name: str,
+    pose,
+    free: bool = True,
+    rgba=(0.8, 0.45, 0.2, 1.0),
+    mesh_prefix: str | None = None,
+    visual: bool = True,
+    friction: float = 1.0,
+) -> mujoco.MjsBody:
+    """Add ``obj`` to ``spec.worldbody`` as body ``body_name`` at ``pose``.
+
+    Args:
+        spec: the scene being built.
+        obj: the object.
+        body_name: body name; the target object is conventionally ``"object"``.
+        pose: (7,) ``[x, y, z, qw, qx, qy, qz]`` of the object frame in the world, [m].
+        free: give the body a free joint (the target object); clutter is static (``False``).
+        rgba: colour of the geoms.
+        mesh_prefix: prefix of the mesh asset names (default ``body_name``); must be unique.
+        visual: also add the true mesh as a non-colliding visual geom (group 2).
+        friction: sliding friction coefficient of the collision geoms.
+
+    One convex mesh asset and geom per collision piece (group 3 when a visual geom is added,
+    colliding with everything, condim 4 for free bodies so grasps resist twisting). Free bodies
+    get explicit mass and inertia from ``obj``. The result compiles with ``spec.compile()`` and
+    passes ``mujoco.mjx.put_model`` (no cylinders).
+    """
+    p = check_pose(pose, f"pose of {body_name!r}")
+    prefix = mesh_prefix or body_name
+    body = spec.worldbody.add_body(name=body_name, pos=p[:3], quat=p[3:])
+    if free:
+        body.add_freejoint(name=f"{body_name}_free")
+        body.explicitinertial = True
+        body.mass = obj.mass
+        evals, evecs = np.linalg.eigh(obj.inertia)
+        if np.linalg.det(evecs) < 0:
+            evecs[:, 0] = -evecs[:, 0]
+        body.ipos = obj.com
+        body.iquat = matrix_to_quat(evecs)
+        body.inertia = np.maximum(evals, 1e-9)
+    for k, hull in enumerate(obj.hulls):
+        mname = f"{prefix}_hull{k}"
+        m = spec.add_mesh(name=mname)
+        m.uservert = np.asarray(hull.vertices, dtype=float).reshape(-1).tolist()
+        m.userface = np.asarray(hull.faces, dtype=int).reshape(-1).tolist()
+        m.maxhullvert = MAX_HULL_VERTICES
+        m.inertia = mujoco.mjtMeshInertia.mjMESH_INERTIA_CONVEX
+        g = body.add_geom(
+            name=f"{body_name}_col{k}",
+            type=mujoco.mjtGeom.mjGEOM_MESH,
+            meshname=mname,
+            rgba=rgba,
+            group=3 if visual else 0,
+            contype=1,
+            conaffinity=1,
+            condim=4 if free else 3,
+        )
+        g.friction = [friction, 0.005, 0.0001]
+    if visual:
+        vis = obj.mesh
+        if len(vis.faces) > MAX_VISUAL_FACES:
+            vis = _coarsen(vis, MAX_VISUAL_FACES)
+        mname = f"{prefix}_visual"
+        m = spec.add_mesh(name=mname)
+        m.uservert = np.asarray(vis.vertices, dtype=float).reshape(-1).tolist()
+        m.userface = np.asarray(vis.faces, dtype=int).reshape(-1).tolist()
+        m.inertia = mujoco.mjtMeshInertia.mjMESH_INERTIA_CONVEX
+        body.add_geom(
+            name=f"{body_name}_visual",
+            type=mujoco.mjtGeom.mjGEOM_MESH,
+            meshname=mname,
+            rgba=rgba,
+            group=2,
+            contype=0,
+            conaffinity=0,
+            mass=0.0,
+            density=0.0,
+        )
+    return body

@@ -1,0 +1,228 @@
+"""Tests of the object library, mesh loading and MuJoCo bodies."""
+
+from __future__ import annotations
+
+import time
+
+import mujoco
+import numpy as np
+import pytest
+import trimesh
+
+from mjx_reorient.errors import InvalidMesh
+from mjx_reorient.objects import (
+    MAX_HULL_VERTICES,
+    add_object_to_spec,
+    build_library_object,
+    library_names,
+    load_library_object,
+    load_mesh_object,
+)
+
+IDENTITY = [0.0, 0.0, 0.2, 1.0, 0.0, 0.0, 0.0]
+
+
+def table_scene(obj, pose=IDENTITY, free=True) -> mujoco.MjSpec:
+    spec = mujoco.MjSpec()
+    spec.worldbody.add_geom(
+        name="table", type=mujoco.mjtGeom.mjGEOM_BOX, size=[0.5, 0.5, 0.05], pos=[0, 0, -0.05]
+    )
+    add_object_to_spec(spec, obj, "object", pose, free=free)
+    return spec
+
+
+def test_library_size_and_names():
+    names = library_names()
+    assert len(names) >= 90
+    assert len(set(names)) == len(names)
+    assert names == sorted(names)
+    assert {"box_00", "cylinder_03", "mug_03", "bottle_01", "lshape_02", "blob_07"} <= set(names)
+
+
+@pytest.mark.parametrize("name", library_names())
+def test_library_object_geometry(name):
+    obj = load_library_object(name)
+    ext = obj.extents
+    assert 0.03 <= ext.max() <= 0.25, ext
+    assert ext.min() <= 0.07, ext  # graspable across some direction by the 8 cm Panda hand
+    assert 0.03 <= obj.mass <= 0.6
+    assert np.allclose(obj.com, 0.0, atol=1e-9)
+    assert np.all(np.linalg.eigvalsh(obj.inertia) > 0)
+    for hull in obj.hulls:
+        assert len(hull.vertices) <= MAX_HULL_VERTICES
+        assert hull.volume > 0
+        assert hull.is_convex
+    # Origin at the centre of mass: the volume-weighted hull centroids average to zero.
+    vols = np.array([h.volume for h in obj.hulls])
+    centres = np.array([h.center_mass for h in obj.hulls])
+    assert np.allclose(vols @ centres / vols.sum(), 0.0, atol=1e-9)
+
+
+def test_library_deterministic():
+    for name in ["box_03", "mug_02", "blob_05", "bottle_07"]:
+        a, b = build_library_object(name), build_library_object(name)
+        assert a.mass == b.mass
+        assert len(a.hulls) == len(b.hulls)
+        for ha, hb in zip(a.hulls, b.hulls, strict=True):
+            assert np.array_equal(ha.vertices, hb.vertices)
+            assert np.array_equal(ha.faces, hb.faces)
+        assert np.array_equal(a.mesh.vertices, b.mesh.vertices)
+    assert load_library_object("box_03") is load_library_object("box_03")
+
+
+def test_unknown_library_name_lists_valid_ones():
+    with pytest.raises(InvalidMesh, match="box_00"):
+        load_library_object("teapot_01")
+    with pytest.raises(InvalidMesh):
+        load_library_object("box_99")
+
+
+def test_every_library_object_compiles():
+    spec = mujoco.MjSpec()
+    spec.worldbody.add_geom(type=mujoco.mjtGeom.mjGEOM_BOX, size=[1, 1, 0.05], pos=[0, 0, -0.05])
+    for i, name in enumerate(library_names()):
+        obj = load_library_object(name)
+        one = table_scene(obj).compile()
+        bid = mujoco.mj_name2id(one, mujoco.mjtObj.mjOBJ_BODY, "object")
+        assert one.body_mass[bid] == pytest.approx(obj.mass)
+        assert one.njnt == 1
+        # All objects as static clutter in one scene: asset names must not clash.
+        add_object_to_spec(spec, obj, f"clutter_{i}", [i * 0.3, 0, 0.2, 1, 0, 0, 0], free=False)
+    model = spec.compile()
+    assert model.nbody == len(library_names()) + 1
+
+
+def test_mjx_put_model():
+    from mujoco import mjx
+
+    model = table_scene(load_library_object("mug_01")).compile()
+    mx = mjx.put_model(model)
+    assert mx.ngeom == model.ngeom
+
+
+def test_geoms_collide_and_have_friction():
+    model = table_scene(load_library_object("mug_00")).compile()
+    col = [g for g in range(model.ngeom) if model.geom_contype[g] and model.geom_conaffinity[g]]
+    assert len(col) == 1 + len(load_library_object("mug_00").hulls)
+    obj_geoms = [g for g in col if model.geom_bodyid[g] != 0]
+    assert all(model.geom_condim[g] >= 4 for g in obj_geoms)
+    assert all(model.geom_friction[g, 0] == pytest.approx(1.0) for g in obj_geoms)
+
+
+# --- user meshes --------------------------------------------------------------------------
+
+
+def _check_loaded(obj):
+    assert len(obj.hulls) >= 1
+    for hull in obj.hulls:
+        assert len(hull.vertices) <= MAX_HULL_VERTICES
+        assert hull.volume > 0
+    assert 0.03 <= obj.mass <= 0.6
+    model = table_scene(obj).compile()
+    assert model.nmesh >= 2
+
+
+def test_obj_with_missing_mtl_and_texture(tmp_path):
+    box = trimesh.creation.box([0.05, 0.04, 0.03])
+    lines = ["mtllib missing.mtl", "usemtl wood"]
+    lines += [f"v {x} {y} {z}" for x, y, z in box.vertices]
+    lines += ["vt 0 0" for _ in box.vertices]
+    lines += [f"f {a + 1}/{a + 1} {b + 1}/{b + 1} {c + 1}/{c + 1}" for a, b, c in box.faces]
+    path = tmp_path / "crate.obj"
+    path.write_text("\n".join(lines) + "\n")
+    obj = load_mesh_object(path)
+    assert obj.name == "crate"
+    assert np.allclose(obj.extents, [0.05, 0.04, 0.03], atol=1e-6)
+    _check_loaded(obj)
+
+
+def test_keeps_frame_and_scales(tmp_path):
+    box = trimesh.creation.box([50.0, 40.0, 30.0])
+    box.apply_translation([100.0, 0.0, 15.0])  # millimetres, origin off the object
+    path = tmp_path / "offset.stl"
+    box.export(path)
+    obj = load_mesh_object(path, scale=0.001, name="thing")
+    assert obj.name == "thing"
+    assert np.allclose(obj.bounds, [[0.075, -0.02, 0.0], [0.125, 0.02, 0.03]], atol=1e-6)
+    assert np.allclose(obj.com, [0.1, 0.0, 0.015], atol=1e-6)
+    _check_loaded(obj)
+
+
+def test_non_watertight(tmp_path):
+    mesh = trimesh.creation.cylinder(radius=0.03, height=0.1, sections=32)
+    mesh.update_faces(np.arange(len(mesh.faces)) != 0)  # punch a hole
+    mesh.remove_unreferenced_vertices()
+    assert not mesh.is_watertight
+    path = tmp_path / "holey.obj"
+    mesh.export(path)
+    obj = load_mesh_object(path)
+    _check_loaded(obj)
+    # The collision hull covers every surface vertex.
+    hull = obj.hulls[0]
+    inside = hull.nearest.signed_distance(np.asarray(obj.mesh.vertices)) >= -1e-7
+    assert inside.all()
+
+
+def test_ply(tmp_path):
+    mesh = trimesh.creation.icosphere(subdivisions=2, radius=0.04)
+    path = tmp_path / "ball.ply"
+    mesh.export(path)
+    obj = load_mesh_object(path)
+    assert len(obj.hulls[0].vertices) <= MAX_HULL_VERTICES  # 162 sphere vertices reduced
+    _check_loaded(obj)
+
+
+def test_detailed_mesh_loads_quickly(tmp_path):
+    mesh = trimesh.creation.icosphere(subdivisions=7, radius=0.05)  # 327,680 faces
+    path = tmp_path / "dense.stl"
+    mesh.export(path)
+    t0 = time.perf_counter()
+    obj = load_mesh_object(path)
+    _check_loaded(obj)
+    assert time.perf_counter() - t0 < 30.0
+    assert len(obj.mesh.faces) > 200_000
+
+
+def test_error_missing_file(tmp_path):
+    with pytest.raises(InvalidMesh, match="not found"):
+        load_mesh_object(tmp_path / "nope.obj")
+
+
+def test_error_empty_file(tmp_path):
+    path = tmp_path / "empty.obj"
+    path.write_text("")
+    with pytest.raises(InvalidMesh, match="empty.obj"):
+        load_mesh_object(path)
+
+
+def test_error_garbage(tmp_path):
+    path = tmp_path / "garbage.stl"
+    path.write_bytes(b"this is not a mesh \x00\x01\x02 at all" * 10)
+    with pytest.raises(InvalidMesh, match="garbage.stl"):
+        load_mesh_object(path)
+    path = tmp_path / "garbage.ply"
+    path.write_text("hello world\n")
+    with pytest.raises(InvalidMesh, match="garbage.ply"):
+        load_mesh_object(path)
+
+
+def test_error_nan_vertices(tmp_path):
+    path = tmp_path / "nan.obj"
+    path.write_text("v 0 0 0\nv 1 0 0\nv 0 1 0\nv nan 0 1\nf 1 2 3\nf 1 2 4\nf 1 3 4\nf 2 3 4\n")
+    with pytest.raises(InvalidMesh, match="NaN"):
+        load_mesh_object(path)
+
+
+def test_error_coplanar(tmp_path):
+    path = tmp_path / "flat.obj"
+    path.write_text("v 0 0 0\nv 1 0 0\nv 0 1 0\nv 1 1 0\nf 1 2 3\nf 2 4 3\n")
+    with pytest.raises(InvalidMesh, match="zero volume"):
+        load_mesh_object(path)
+
+
+@pytest.mark.parametrize("scale", [0.0, -1.0, float("nan"), float("inf"), "big"])
+def test_error_bad_scale(tmp_path, scale):
+    path = tmp_path / "box.stl"
+    trimesh.creation.box([0.05, 0.05, 0.05]).export(path)
+    with pytest.raises(InvalidMesh, match="scale"):
+        load_mesh_object(path, scale=scale)
