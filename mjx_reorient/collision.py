@@ -1,0 +1,696 @@
+"""Collision checking of Panda arm configurations against a scene, on MuJoCo C.
+
+:class:`CollisionChecker` is built once per :class:`~mjx_reorient.scene.Scene`. Its constructor
+does all host-side setup: it copies the scene's spec, adds a second copy of the object's collision
+pieces as a body fixed to the hand (the *held* object), resolves every id, and sets the geoms'
+``contype``/``conaffinity`` bits so that MuJoCo's own broadphase generates only the pairs that
+matter. A check is then ``mj_kinematics`` + ``mj_collision`` on one ``MjData`` and a look at
+``ncon``.
+
+Which pairs count:
+
+* robot geoms against the table, the clutter and each other (the model's ``<exclude>`` pairs and
+  MuJoCo's parent-child filter are kept, the latter as explicit excludes, see below);
+* the free object, where it rests, against the robot (not against the table it rests on);
+* while holding (:meth:`CollisionChecker.set_attached`): the held object, rigidly attached at
+  ``T_tcp_object`` to the tcp, against the table, the clutter and the robot's links, except the
+  fingers and the hand that hold it (and link7, which MuJoCo treats as the same rigid body as the
+  hand). With ``allow_table_contact`` the held object may touch or penetrate the table by up to
+  ``table_tolerance``, for the lift-off and set-down moments.
+
+Padding: robot geoms and the held object get ``geom_margin = padding``, so MuJoCo reports every
+pair closer than ``padding`` [m] and such a configuration is invalid. Motions checked at a coarse
+joint-space step then also pass a dense check (:meth:`CollisionChecker.check_path`), because the
+geometry between two checked configurations moves less than the padding.
+
+Bits: robot ``1/1``; table, clutter and any other colliding scene geom ``2/1``; the active object
+``4/1`` when free (robot only), ``4/3`` when held (robot and environment); inactive copies ``0/0``.
+MuJoCo's parent filter is switched off (``mjDSBL_FILTERPARENT``) and replaced by explicit excludes
+of the robot's parent-child weld pairs, so that the held object, a child of the hand, is still
+checked against link6.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from functools import lru_cache
+
+import mujoco
+import numpy as np
+
+from mjx_reorient import robot
+from mjx_reorient.errors import InvalidConfig, InvalidPose
+from mjx_reorient.geometry import check_pose, matrix_to_quat
+
+__all__ = [
+    "DEFAULT_PADDING",
+    "DEFAULT_TABLE_TOLERANCE",
+    "DENSE_RESOLUTION",
+    "HELD_BODY",
+    "CheckerStats",
+    "Contact",
+    "DistanceReport",
+    "CollisionChecker",
+    "bisection_order",
+]
+
+DEFAULT_PADDING = 0.004
+"""Safety padding in [m]: pairs closer than this count as colliding."""
+
+DEFAULT_TABLE_TOLERANCE = 0.003
+"""Largest penetration in [m] of the held object into the table when table contact is allowed."""
+
+DENSE_RESOLUTION = 0.01
+"""Joint-space step in [rad] (L2 over the 7 arm joints) of the dense ground-truth path check."""
+
+HELD_BODY = "held_object"
+"""Name of the body, a child of the hand, that carries the held copy of the object."""
+
+_ROBOT_BITS = (1, 1)
+_ENV_BITS = (2, 1)
+_FREE_OBJECT_BITS = (4, 1)
+_HELD_OBJECT_BITS = (4, 3)
+_OFF_BITS = (0, 0)
+_LIMIT_TOL = 1e-9
+
+
+@dataclass
+class CheckerStats:
+    """Counters of the work a :class:`CollisionChecker` has done since the last reset.
+
+    Attributes:
+        n_checks: configurations checked (kinematics + collision), by any method.
+        n_motions: motions checked by :meth:`CollisionChecker.check_motion`.
+        n_batch_calls: calls of :meth:`CollisionChecker.is_valid_batch`.
+    """
+
+    n_checks: int = 0
+    n_motions: int = 0
+    n_batch_calls: int = 0
+
+    def to_dict(self) -> dict:
+        """The counters as a plain dict."""
+        return {
+            "n_checks": self.n_checks,
+            "n_motions": self.n_motions,
+            "n_batch_calls": self.n_batch_calls,
+        }
+
+
+@dataclass(frozen=True)
+class Contact:
+    """One reported pair: its geoms and signed distance.
+
+    Attributes:
+        geom1: name of the first geom.
+        geom2: name of the second geom.
+        dist: signed distance in [m]; negative is penetration.
+        counts: whether this pair makes the configuration invalid (False for a tolerated
+            held-object/table contact).
+    """
+
+    geom1: str
+    geom2: str
+    dist: float
+    counts: bool = True
+
+
+@dataclass(frozen=True)
+class DistanceReport:
+    """Clearance of one configuration, for debugging.
+
+    Attributes:
+        distance: smallest signed distance in [m] over the pairs that count, or ``max_distance``
+            when no pair is closer than that.
+        geom1: name of the first geom of the closest pair ('' when none is in range).
+        geom2: name of the second geom of the closest pair ('' when none is in range).
+        penetration: largest penetration depth in [m] (>= 0) over the pairs that count.
+        contacts: every pair within ``max_distance`` [m], closest first.
+    """
+
+    distance: float
+    geom1: str
+    geom2: str
+    penetration: float
+    contacts: tuple[Contact, ...] = field(default_factory=tuple)
+
+
+@lru_cache(maxsize=512)
+def bisection_order(n: int) -> tuple[int, ...]:
+    """Indices ``1..n`` in the order a motion of ``n`` steps is checked: the end, then midpoints.
+
+    Checking the far end first and then ever finer midpoints finds a blocked motion after few
+    checks, since collisions occupy intervals of the motion rather than single points.
+    """
+    if n < 1:
+        return ()
+    out = [n]
+    queue = [(0, n)]
+    head = 0
+    while head < len(queue):
+        lo, hi = queue[head]
+        head += 1
+        mid = (lo + hi) // 2
+        if lo < mid < hi:
+            out.append(mid)
+            queue.append((lo, mid))
+            queue.append((mid, hi))
+    return tuple(out)
+
+
+def _robot_parent_excludes(
+    model: mujoco.MjModel, robot_bodies: np.ndarray
+) -> list[tuple[int, int]]:
+    """Robot body pairs MuJoCo's parent filter removes: a weld body and its parent's weld body."""
+    weld = model.body_weldid
+    parent_weld = weld[model.body_parentid[weld]]
+    pairs = []
+    bodies = [int(b) for b in robot_bodies]
+    for i, b1 in enumerate(bodies):
+        for b2 in bodies[i + 1 :]:
+            w1, w2 = int(weld[b1]), int(weld[b2])
+            if w1 == 0 or w2 == 0 or w1 == w2:
+                continue  # world-welded pairs and same-weld pairs are filtered anyway
+            if w1 == parent_weld[b2] or w2 == parent_weld[b1]:
+                pairs.append((b1, b2))
+    return pairs
+
+
+class CollisionChecker:
+    """Validity of 7-D Panda arm configurations in one scene (MuJoCo C, host side).
+
+    Args:
+        scene: the scene; its model is copied, the scene itself is never modified. The free
+            object starts at the scene's current object pose (``scene.data``).
+        padding: safety padding in [m] (>= 0) on the robot's geoms and the held object.
+        table_tolerance: largest penetration in [m] (>= 0) of the held object into the table that
+            ``allow_table_contact`` tolerates.
+        finger_opening: initial gap between the finger pads in [m], 0..``robot.MAX_OPENING``.
+        batch_size: configurations per ``mujoco.batch`` call in :meth:`is_valid_batch`.
+        nthread: threads of ``mujoco.batch`` (0: all CPUs).
+        use_batch: whether :meth:`is_valid_batch` uses ``mujoco.batch`` (True) or a Python loop
+            over ``mj_kinematics`` + ``mj_collision`` (False).
+
+    Raises:
+        InvalidConfig: a negative padding or tolerance, a bad finger opening or batch size.
+    """
+
+    def __init__(
+        self,
+        scene,
+        padding: float = DEFAULT_PADDING,
+        table_tolerance: float = DEFAULT_TABLE_TOLERANCE,
+        finger_opening: float = robot.MAX_OPENING,
+        batch_size: int = 1024,
+        nthread: int = 0,
+        use_batch: bool = True,
+    ):
+        if not (math.isfinite(padding) and padding >= 0):
+            raise InvalidConfig(f"padding: must be a finite number >= 0 m, got {padding!r}")
+        if not (math.isfinite(table_tolerance) and table_tolerance >= 0):
+            raise InvalidConfig(
+                f"table_tolerance: must be a finite number >= 0 m, got {table_tolerance!r}"
+            )
+        if int(batch_size) < 1:
+            raise InvalidConfig(f"batch_size: must be >= 1, got {batch_size!r}")
+        self.scene = scene
+        self.padding = float(padding)
+        self.table_tolerance = float(table_tolerance)
+        self.batch_size = int(batch_size)
+        self.nthread = int(nthread)
+        self.use_batch = bool(use_batch)
+        self.stats = CheckerStats()
+
+        self.model = self._build_model(scene)
+        m = self.model
+        self.data = mujoco.MjData(m)
+        self.arm_qpos = robot.arm_qpos_ids(m)
+        self.finger_qpos = robot.finger_qpos_ids(m)
+        self.lower = np.asarray(robot.JOINT_LOWER, dtype=float)
+        self.upper = np.asarray(robot.JOINT_UPPER, dtype=float)
+        obj_body = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, "object")
+        jnt = m.body_jntadr[obj_body]
+        self.object_qpos = int(m.jnt_qposadr[jnt])
+        self.held_body = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, HELD_BODY)
+        self.table_geom = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, "table")
+        colliding = (m.geom_contype != 0) | (m.geom_conaffinity != 0)
+        self.robot_geoms = np.asarray(robot.robot_collision_geoms(m), dtype=int)
+        self.object_geoms = np.flatnonzero(colliding & (m.geom_bodyid == obj_body))
+        self.held_geoms = np.flatnonzero(m.geom_bodyid == self.held_body)
+        special = np.zeros(m.ngeom, dtype=bool)
+        special[self.robot_geoms] = True
+        special[self.object_geoms] = True
+        special[self.held_geoms] = True
+        self.env_geoms = np.flatnonzero(colliding & ~special)
+        self._geom_names = [m.geom(g).name for g in range(m.ngeom)]
+        is_held = np.zeros(m.ngeom, dtype=bool)
+        is_held[self.held_geoms] = True
+        self._is_held = is_held
+        site = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SITE, robot.TCP_SITE)
+        hand = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, "hand")
+        if site < 0 or m.site_bodyid[site] != hand:
+            raise InvalidConfig("the scene's robot has no 'tcp' site on body 'hand'")
+        self._t_hand_tcp = np.eye(4)
+        self._t_hand_tcp[:3, :3] = _quat_to_mat(m.site_quat[site])
+        self._t_hand_tcp[:3, 3] = m.site_pos[site]
+
+        self._set_bits(self.robot_geoms, _ROBOT_BITS)
+        self._set_bits(self.env_geoms, _ENV_BITS)
+        m.geom_margin[:] = 0.0
+        m.geom_gap[:] = 0.0
+        m.geom_margin[self.robot_geoms] = self.padding
+        m.geom_margin[self.held_geoms] = self.padding
+        m.opt.disableflags |= int(mujoco.mjtDisableBit.mjDSBL_FILTERPARENT)
+
+        self.data.qpos[:] = scene.data.qpos
+        self.holding = False
+        self.allow_table_contact = False
+        self.t_tcp_object: np.ndarray | None = None
+        self.set_finger_opening(finger_opening)
+        self.release()
+        self._batch = None
+
+    # ------------------------------------------------------------------ setup
+
+    @staticmethod
+    def _build_model(scene) -> mujoco.MjModel:
+        spec = scene.spec.copy()
+        base = scene.model
+        # every robot body, not only those with geoms: the parent filter works on welds
+        link0 = mujoco.mj_name2id(base, mujoco.mjtObj.mjOBJ_BODY, "link0")
+        in_robot = np.zeros(base.nbody, dtype=bool)
+        in_robot[link0] = True
+        for b in range(link0 + 1, base.nbody):
+            in_robot[b] = in_robot[base.body_parentid[b]]
+        robot_bodies = np.flatnonzero(in_robot)
+        existing = {
+            frozenset((e.bodyname1, e.bodyname2))
+            for e in spec.excludes
+            if e.bodyname1 and e.bodyname2
+        }
+        for b1, b2 in _robot_parent_excludes(base, robot_bodies):
+            n1, n2 = base.body(b1).name, base.body(b2).name
+            if frozenset((n1, n2)) not in existing:
+                spec.add_exclude(bodyname1=n1, bodyname2=n2)
+        obj = spec.body("object")
+        hand = spec.body("hand")
+        if obj is None or hand is None:
+            raise InvalidConfig("the scene needs a body 'object' and the Panda's body 'hand'")
+        # a non-identity placeholder pose; the real one is written into body_pos/body_quat
+        held = hand.add_body(name=HELD_BODY, pos=[0.0, 0.0, 0.2], quat=[0.0, 1.0, 0.0, 0.0])
+        for g in obj.geoms:
+            if g.contype == 0 and g.conaffinity == 0:
+                continue
+            held.add_geom(
+                name=f"held_{g.name}",
+                type=g.type,
+                size=g.size,
+                meshname=g.meshname,
+                pos=g.pos,
+                quat=g.quat,
+                group=g.group,
+                contype=0,
+                conaffinity=0,
+                density=0.0,
+                rgba=[0.2, 0.8, 0.3, 0.5],
+            )
+        for finger in ("left_finger", "right_finger"):
+            spec.add_exclude(bodyname1=HELD_BODY, bodyname2=finger)
+        return spec.compile()
+
+    def _set_bits(self, geoms: np.ndarray, bits: tuple[int, int]) -> None:
+        self.model.geom_contype[geoms] = bits[0]
+        self.model.geom_conaffinity[geoms] = bits[1]
+        self._batch = None
+
+    def set_finger_opening(self, finger_opening: float) -> None:
+        """Set the gap between the finger pads in [m] (each finger joint at half of it).
+
+        Raises:
+            InvalidConfig: if the opening is outside ``[0, robot.MAX_OPENING]``.
+        """
+        w = float(finger_opening)
+        if not (math.isfinite(w) and -1e-9 <= w <= robot.MAX_OPENING + 1e-9):
+            raise InvalidConfig(
+                f"finger_opening: {finger_opening!r} m is outside [0, {robot.MAX_OPENING}] m"
+            )
+        self.finger_opening = min(max(w, 0.0), robot.MAX_OPENING)
+        self.data.qpos[self.finger_qpos] = self.finger_opening / 2
+        self._batch = None
+
+    def set_object_pose(self, pose: np.ndarray) -> None:
+        """Put the free (not held) object at ``pose`` (7,) ``[x, y, z, qw, qx, qy, qz]``.
+
+        Raises:
+            InvalidPose: if the pose is not 7 finite numbers with a unit quaternion.
+        """
+        p = check_pose(pose, "object pose")
+        self.data.qpos[self.object_qpos : self.object_qpos + 7] = p
+        self._batch = None
+
+    def object_pose(self) -> np.ndarray:
+        """(7,) pose of the free object (where it rests when not held)."""
+        return self.data.qpos[self.object_qpos : self.object_qpos + 7].copy()
+
+    def set_attached(
+        self,
+        t_tcp_object: np.ndarray,
+        finger_opening: float,
+        allow_table_contact: bool = False,
+    ) -> None:
+        """Hold the object: attach it rigidly to the tcp at ``t_tcp_object``.
+
+        From now on the object's pose is ``T_tcp(q) @ t_tcp_object`` and it is checked against the
+        table, the clutter and the robot except the hand and fingers; the free copy is ignored.
+
+        Args:
+            t_tcp_object: (4, 4) pose of the object frame in the tcp frame, [m].
+            finger_opening: gap between the finger pads in [m] while holding.
+            allow_table_contact: tolerate held-object/table contact up to ``table_tolerance``
+                of penetration (lift-off, set-down).
+
+        Raises:
+            InvalidPose: if ``t_tcp_object`` is not a finite rigid transform.
+            InvalidConfig: if the finger opening is out of range.
+        """
+        t = _check_transform(t_tcp_object, "t_tcp_object")
+        self.set_finger_opening(finger_opening)
+        t_hand_obj = self._t_hand_tcp @ t
+        self.model.body_pos[self.held_body] = t_hand_obj[:3, 3]
+        self.model.body_quat[self.held_body] = matrix_to_quat(t_hand_obj[:3, :3])
+        self._set_bits(self.held_geoms, _HELD_OBJECT_BITS)
+        self._set_bits(self.object_geoms, _OFF_BITS)
+        self.holding = True
+        self.allow_table_contact = bool(allow_table_contact)
+        self.t_tcp_object = t.copy()
+
+    def set_allow_table_contact(self, allow: bool) -> None:
+        """Switch the held object's tolerated table contact on or off (no effect when free)."""
+        self.allow_table_contact = bool(allow)
+
+    def release(
+        self, object_pose: np.ndarray | None = None, finger_opening: float | None = None
+    ) -> None:
+        """Stop holding: the object becomes a free obstacle again.
+
+        Args:
+            object_pose: (7,) where the object now rests; default: where it was last put.
+            finger_opening: new gap between the finger pads in [m]; default: unchanged.
+        """
+        if object_pose is not None:
+            self.set_object_pose(object_pose)
+        if finger_opening is not None:
+            self.set_finger_opening(finger_opening)
+        self._set_bits(self.held_geoms, _OFF_BITS)
+        self._set_bits(self.object_geoms, _FREE_OBJECT_BITS)
+        self.holding = False
+        self.allow_table_contact = False
+        self.t_tcp_object = None
+
+    def reset_stats(self) -> None:
+        """Zero the counters in :attr:`stats`."""
+        self.stats = CheckerStats()
+
+    # ----------------------------------------------------------------- checks
+
+    def _check_q(self, q: np.ndarray, name: str = "q") -> np.ndarray:
+        q = np.asarray(q, dtype=float)
+        if q.shape != (7,) or not np.all(np.isfinite(q)):
+            raise InvalidConfig(f"{name}: expected 7 finite joint angles [rad], got {q!r}")
+        return q
+
+    def in_limits(self, q: np.ndarray) -> bool:
+        """Whether (7,) ``q`` lies within the Panda's joint limits."""
+        return bool(np.all(q >= self.lower - _LIMIT_TOL) and np.all(q <= self.upper + _LIMIT_TOL))
+
+    def _collides(self) -> bool:
+        """Run collision on ``self.data`` (kinematics done) and decide from its contacts."""
+        d = self.data
+        mujoco.mj_collision(self.model, d)
+        if d.ncon == 0:
+            return False
+        if not (self.holding and self.allow_table_contact):
+            return True
+        return not self._only_tolerated(d)
+
+    def _only_tolerated(self, d: mujoco.MjData) -> bool:
+        con = d.contact
+        g = con.geom
+        table_pair = ((g[:, 0] == self.table_geom) & self._is_held[g[:, 1]]) | (
+            (g[:, 1] == self.table_geom) & self._is_held[g[:, 0]]
+        )
+        return bool(np.all(table_pair & (con.dist >= -self.table_tolerance)))
+
+    def _raw_valid(self, q: np.ndarray) -> bool:
+        """Validity of an in-limits (7,) q, without argument checks (the hot path)."""
+        d = self.data
+        d.qpos[self.arm_qpos] = q
+        mujoco.mj_kinematics(self.model, d)
+        self.stats.n_checks += 1
+        return not self._collides()
+
+    def is_valid(self, q: np.ndarray) -> bool:
+        """Whether arm configuration ``q`` (7,) [rad] is within limits and collision-free.
+
+        Raises:
+            InvalidConfig: if ``q`` is not 7 finite numbers.
+        """
+        q = self._check_q(q)
+        if not self.in_limits(q):
+            return False
+        return self._raw_valid(q)
+
+    def is_valid_batch(self, qs: np.ndarray) -> np.ndarray:
+        """Validity of many configurations.
+
+        Args:
+            qs: (B, 7) arm configurations in [rad].
+
+        Returns:
+            (B,) bool, True where the configuration is within limits and collision-free.
+
+        Raises:
+            InvalidConfig: if ``qs`` is not a finite (B, 7) array.
+        """
+        qs = np.asarray(qs, dtype=float)
+        if qs.ndim != 2 or qs.shape[1] != 7 or not np.all(np.isfinite(qs)):
+            raise InvalidConfig(
+                f"qs: expected a finite (B, 7) array of joint angles, got shape {qs.shape}"
+            )
+        self.stats.n_batch_calls += 1
+        ok = np.all((qs >= self.lower - _LIMIT_TOL) & (qs <= self.upper + _LIMIT_TOL), axis=1)
+        idx = np.flatnonzero(ok)
+        if len(idx) == 0:
+            return ok
+        if self.use_batch and len(idx) > 1:
+            ok[idx] = self._batch_valid(qs[idx])
+        else:
+            ok[idx] = [self._raw_valid(q) for q in qs[idx]]
+        return ok
+
+    def _get_batch(self):
+        if self._batch is None:
+            from mujoco import batch as mjbatch
+
+            b = mjbatch.Batch(self.model, nsim=self.batch_size, nthread=self.nthread)
+            self._batch = (b, b.bind("qpos"), b.bind("ncon"))
+            self._batch[1][:] = self.data.qpos
+        return self._batch
+
+    def _batch_valid(self, qs: np.ndarray) -> np.ndarray:
+        b, qpos, ncon = self._get_batch()
+        out = np.empty(len(qs), dtype=bool)
+        stage = mujoco.mjtStage.mjSTAGE_POS
+        for start in range(0, len(qs), self.batch_size):
+            chunk = qs[start : start + self.batch_size]
+            n = len(chunk)
+            qpos[:n, self.arm_qpos] = chunk
+            b.forward(ids=None if n == self.batch_size else np.arange(n), stage=stage)
+            free = ncon[:n] == 0
+            out[start : start + n] = free
+            if self.holding and self.allow_table_contact:
+                # contacts are not exposed by the batch: decide these few one by one
+                for i in np.flatnonzero(~free):
+                    self.data.qpos[self.arm_qpos] = chunk[i]
+                    mujoco.mj_kinematics(self.model, self.data)
+                    out[start + i] = not self._collides()
+        self.stats.n_checks += len(qs)
+        return out
+
+    def _motion_free(self, q_a: np.ndarray, q_b: np.ndarray, resolution: float) -> bool:
+        """Whether the segment is free at the given step, ``q_a`` assumed valid (hot path)."""
+        self.stats.n_motions += 1
+        dist = float(np.linalg.norm(q_b - q_a))
+        n = max(1, math.ceil(dist / resolution - 1e-9))
+        delta = (q_b - q_a) / n
+        d = self.data
+        arm = self.arm_qpos
+        m = self.model
+        for k in bisection_order(n):
+            d.qpos[arm] = q_a + k * delta
+            mujoco.mj_kinematics(m, d)
+            self.stats.n_checks += 1
+            if self._collides():
+                return False
+        return True
+
+    def check_motion(
+        self, q_a: np.ndarray, q_b: np.ndarray, resolution: float = DENSE_RESOLUTION
+    ) -> bool:
+        """Whether the straight joint-space motion from ``q_a`` to ``q_b`` is collision-free.
+
+        Both ends and ``ceil(|q_b - q_a| / resolution) - 1`` evenly spaced points between them
+        are checked, the far end first, then midpoints (early exit on the first collision).
+
+        Args:
+            q_a: (7,) start configuration in [rad].
+            q_b: (7,) end configuration in [rad].
+            resolution: largest L2 joint-space step in [rad] between checked configurations.
+
+        Raises:
+            InvalidConfig: bad configurations or a resolution that is not > 0.
+        """
+        q_a = self._check_q(q_a, "q_a")
+        q_b = self._check_q(q_b, "q_b")
+        if not (math.isfinite(resolution) and resolution > 0):
+            raise InvalidConfig(f"resolution: must be > 0 rad, got {resolution!r}")
+        if not (self.in_limits(q_a) and self.in_limits(q_b)):
+            return False
+        if not self._raw_valid(q_a):
+            return False
+        return self._motion_free(q_a, q_b, float(resolution))
+
+    def densify(self, path: np.ndarray, resolution: float = DENSE_RESOLUTION) -> np.ndarray:
+        """Every configuration the dense check visits along ``path`` (N, 7): (M, 7), M >= N."""
+        path = np.asarray(path, dtype=float)
+        if len(path) < 2:
+            return path.copy()
+        out = [path[:1]]
+        for a, b in zip(path[:-1], path[1:], strict=True):
+            n = max(1, math.ceil(float(np.linalg.norm(b - a)) / resolution - 1e-9))
+            t = np.arange(1, n + 1)[:, None] / n
+            out.append(a + t * (b - a))
+        return np.concatenate(out)
+
+    def check_path(self, path: np.ndarray, resolution: float = DENSE_RESOLUTION) -> bool:
+        """Dense ground-truth check of a piecewise-linear joint path.
+
+        Every waypoint and points at most ``resolution`` [rad] apart along every segment are
+        checked (all of them, through :meth:`is_valid_batch`).
+
+        Args:
+            path: (N, 7) waypoints in [rad], N >= 1.
+            resolution: largest L2 joint-space step in [rad] between checked configurations.
+
+        Raises:
+            InvalidConfig: a malformed path or a resolution that is not > 0.
+        """
+        path = np.asarray(path, dtype=float)
+        if path.ndim != 2 or path.shape[1] != 7 or len(path) < 1 or not np.all(np.isfinite(path)):
+            raise InvalidConfig(
+                f"path: expected a finite (N, 7) array with N >= 1, got shape {path.shape}"
+            )
+        if not (math.isfinite(resolution) and resolution > 0):
+            raise InvalidConfig(f"resolution: must be > 0 rad, got {resolution!r}")
+        return bool(np.all(self.is_valid_batch(self.densify(path, resolution))))
+
+    def first_collision(self, path: np.ndarray, resolution: float = DENSE_RESOLUTION) -> int | None:
+        """Index into :meth:`densify` ``(path, resolution)`` of the first invalid configuration, or None."""
+        bad = np.flatnonzero(~self.is_valid_batch(self.densify(path, resolution)))
+        return int(bad[0]) if len(bad) else None
+
+    # -------------------------------------------------------------- debugging
+
+    def contacts(self, q: np.ndarray, max_distance: float | None = None) -> list[Contact]:
+        """Every checked pair closer than ``max_distance`` [m] (default: the padding) at ``q``.
+
+        Pairs follow the same rules as :meth:`is_valid`; the distance query widens every colliding
+        geom's margin to ``max_distance`` for this one call.
+        """
+        q = self._check_q(q)
+        m, d = self.model, self.data
+        saved = m.geom_margin.copy()
+        if max_distance is not None:
+            if not (math.isfinite(max_distance) and max_distance >= 0):
+                raise InvalidConfig(f"max_distance: must be >= 0 m, got {max_distance!r}")
+            m.geom_margin[(m.geom_contype != 0) | (m.geom_conaffinity != 0)] = max_distance
+        try:
+            d.qpos[self.arm_qpos] = q
+            mujoco.mj_kinematics(m, d)
+            mujoco.mj_collision(m, d)
+            out = []
+            for i in range(d.ncon):
+                c = d.contact[i]
+                g1, g2 = int(c.geom[0]), int(c.geom[1])
+                tolerated = (
+                    self.holding
+                    and self.allow_table_contact
+                    and self.table_geom in (g1, g2)
+                    and (self._is_held[g1] or self._is_held[g2])
+                    and c.dist >= -self.table_tolerance
+                )
+                out.append(
+                    Contact(
+                        self._geom_names[g1], self._geom_names[g2], float(c.dist), not tolerated
+                    )
+                )
+        finally:
+            m.geom_margin[:] = saved
+        return sorted(out, key=lambda c: c.dist)
+
+    def min_distance(self, q: np.ndarray, max_distance: float = 0.1) -> DistanceReport:
+        """Clearance report of ``q`` (7,): the closest counted pair within ``max_distance`` [m]."""
+        cons = self.contacts(q, max_distance=max_distance)
+        counted = [c for c in cons if c.counts]
+        if not counted:
+            return DistanceReport(float(max_distance), "", "", 0.0, tuple(cons))
+        c = counted[0]
+        return DistanceReport(c.dist, c.geom1, c.geom2, max(0.0, -c.dist), tuple(cons))
+
+    def tcp_pose(self, q: np.ndarray) -> np.ndarray:
+        """(4, 4) pose of the tcp in the world frame at arm configuration ``q`` (7,), [m]."""
+        q = self._check_q(q)
+        d = self.data
+        d.qpos[self.arm_qpos] = q
+        mujoco.mj_kinematics(self.model, d)
+        site = mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_SITE, robot.TCP_SITE)
+        t = np.eye(4)
+        t[:3, :3] = d.site_xmat[site].reshape(3, 3)
+        t[:3, 3] = d.site_xpos[site]
+        return t
+
+    def held_object_pose(self, q: np.ndarray) -> np.ndarray:
+        """(4, 4) world pose of the held object at ``q`` (``T_tcp(q) @ t_tcp_object``).
+
+        Raises:
+            InvalidConfig: if no object is attached.
+        """
+        if not self.holding:
+            raise InvalidConfig("held_object_pose: no object is attached (call set_attached first)")
+        return self.tcp_pose(q) @ self.t_tcp_object
+
+
+def _quat_to_mat(quat: np.ndarray) -> np.ndarray:
+    mat = np.zeros(9)
+    mujoco.mju_quat2Mat(mat, np.asarray(quat, dtype=float))
+    return mat.reshape(3, 3)
+
+
+def _check_transform(t, name: str) -> np.ndarray:
+    try:
+        t = np.asarray(t, dtype=float)
+    except (TypeError, ValueError):
+        raise InvalidPose(f"{name}: expected a (4, 4) rigid transform, got {t!r}") from None
+    if t.shape != (4, 4) or not np.all(np.isfinite(t)):
+        raise InvalidPose(f"{name}: expected a finite (4, 4) rigid transform, got shape {t.shape}")
+    r = t[:3, :3]
+    if (
+        np.abs(r.T @ r - np.eye(3)).max() > 1e-5
+        or np.linalg.det(r) < 0
+        or np.abs(t[3] - [0, 0, 0, 1]).max() > 1e-9
+    ):
+        raise InvalidPose(
+            f"{name}: not a rigid transform (rotation not orthonormal or bad last row)"
+        )
+    return t
