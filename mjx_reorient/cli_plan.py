@@ -1,0 +1,98 @@
+"""``mjx-reorient solve | check | execute``: plan a problem, validate a plan, run it in physics."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+__all__ = ["register"]
+
+
+def cmd_solve(args) -> int:
+    from mjx_reorient.plan import save_plan
+    from mjx_reorient.problem import load_problem
+    from mjx_reorient.solvers import SOLVERS, SolverConfig, solve
+
+    problem = load_problem(args.problem)
+    if args.solver not in SOLVERS:
+        from mjx_reorient.errors import InvalidConfig
+
+        raise InvalidConfig(f"--solver {args.solver!r} is unknown; valid solvers: {sorted(SOLVERS)}")
+    cfg = SolverConfig(budget=args.budget, max_grasps=args.max_grasps, seed=args.seed)
+    plan = solve(problem, args.solver, cfg)
+    out = save_plan(plan, args.out, problem)
+    s = plan.stats
+    if plan.status == "solved":
+        print(
+            f"solved: cost {plan.cost:.1f}, {len(plan.reorientation_poses)} reorientation pose(s), "
+            f"first solution {plan.first_solution_s:.2f} s, total {plan.time_s:.2f} s, "
+            f"{s.get('n_sequences', 0)} sequences / {s.get('n_segments', 0)} segments planned"
+        )
+    else:
+        print(f"no_solution: {plan.reason} ({plan.time_s:.2f} s)")
+    print(f"wrote {out}")
+    return 0
+
+
+def cmd_check(args) -> int:
+    from mjx_reorient.plan import check_plan, load_plan
+
+    plan, problem = load_plan(args.plan)
+    report = check_plan(plan, problem)
+    if args.json:
+        print(json.dumps(report.to_dict(), indent=2))
+    elif report.ok:
+        st = report.stats
+        print(
+            f"ok: {st.get('n_steps')} steps, {st.get('n_waypoints')} waypoints, "
+            f"{st.get('n_configs_checked')} configurations checked, final error "
+            f"{1000 * st.get('final_pos_err', float('nan')):.1f} mm / "
+            f"{st.get('final_rot_err', float('nan')) * 57.29578:.1f} deg"
+        )
+    else:
+        for e in report.errors:
+            print(f"error: {e}")
+    return 0 if report.ok else 1
+
+
+def cmd_execute(args) -> int:
+    from mjx_reorient.execution import ExecConfig, execute_plan
+    from mjx_reorient.plan import load_plan
+
+    plan, problem = load_plan(args.plan)
+    if plan.status != "solved":
+        print(f"nothing to execute: the plan has status {plan.status} ({plan.reason})")
+        return 1
+    res = execute_plan(plan, problem, ExecConfig(), video=args.video)
+    print(
+        f"{'success' if res.success else 'FAILED'}: final pose error {1000 * res.pos_err:.1f} mm, "
+        f"{res.rot_err * 57.29578:.1f} deg; arm hit obstacle: {res.arm_hit_obstacle}; "
+        f"object dropped: {res.object_dropped}; {res.sim_time:.1f} s simulated in {res.wall_time:.1f} s"
+        + ("" if res.success else f"; {res.reason}")
+    )
+    if args.json:
+        Path(args.json).write_text(json.dumps(res.to_dict(), indent=2))
+    return 0 if res.success else 1
+
+
+def register(sub) -> None:
+    """Add the subcommands to the main parser's subparsers."""
+    p = sub.add_parser("solve", help="plan a problem and write PLAN.json (+ scene and problem beside it)")
+    p.add_argument("problem", help="problem JSON (format mjx_reorient.problem/1)")
+    p.add_argument("--solver", default="es", help="solver: es (exhaustive, real planning)")
+    p.add_argument("--budget", type=float, default=60.0, help="time budget in seconds")
+    p.add_argument("--max-grasps", type=int, default=6, help="grasps tried per object pose")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--out", required=True, help="output plan path (.json)")
+    p.set_defaults(func=cmd_solve)
+
+    p = sub.add_parser("check", help="kinematic validation of a plan against its scene")
+    p.add_argument("plan")
+    p.add_argument("--json", action="store_true", help="print the full report as JSON")
+    p.set_defaults(func=cmd_check)
+
+    p = sub.add_parser("execute", help="run a plan in MuJoCo physics; non-zero exit on failure")
+    p.add_argument("plan")
+    p.add_argument("--video", default=None, help="write a video (MP4) or keyframes of the run here")
+    p.add_argument("--json", default=None, help="write the execution result as JSON here")
+    p.set_defaults(func=cmd_execute)

@@ -1,0 +1,337 @@
+"""The manipulation sequence of the paper: pick at ``p_0``, (place at ``p_I``, regrasp,) place at ``p_T``.
+
+For a reorientation pose ``p_I`` and grasps ``g_0`` (at the start pose ``p_0``) and ``g_I`` (at
+``p_I``), the four segments are, with ``g_i^j = p_j p_i^-1 g_i``:
+
+1. ``g_cur -> g_0``: transit (RRT-Connect/RRT) to the pre-grasp, straight approach, *grasp*;
+2. ``g_0 -> g_0^I``: straight lift, transit while holding, straight set-down at ``p_I``, *release*;
+3. ``g_0^I -> g_I``: straight retreat, transit to the pre-grasp of ``g_I``, approach, *grasp*;
+4. ``g_I -> g_I^T``: lift, transit while holding, set-down at ``p_T``, *release*, retreat.
+
+When ``p_I = p_T`` the direct sequence is segments 1 and 2 (with a final retreat). The cost of a
+segment is :func:`mjx_reorient.costs.path_cost` of its whole joint path (transit plus the
+straight pieces); an IK or planning failure costs :data:`~mjx_reorient.costs.FAIL_COST`. The
+plan metric is ``10 * sum(segment costs)`` (the paper's Table II).
+
+:class:`Sequencer` holds one scene's collision checker and caches every segment it has planned by
+the grasps and poses it depends on, so a solver that enumerates many ``(p_I, g_0, g_I)`` pays for
+each segment once.
+"""
+
+from __future__ import annotations
+
+import time
+import zlib
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from mjx_reorient import robot
+from mjx_reorient.collision import CollisionChecker
+from mjx_reorient.costs import FAIL_COST, path_cost, plan_metric
+from mjx_reorient.errors import InvalidConfig
+from mjx_reorient.geometry import invert, pose_to_matrix
+from mjx_reorient.ik import IKConfig, solve_ik, tcp_pose
+from mjx_reorient.plan import Step
+from mjx_reorient.planning import PlannerConfig, plan_path
+from mjx_reorient.problem import Problem
+from mjx_reorient.scene import Scene
+
+__all__ = ["SequenceConfig", "Segment", "SequenceResult", "Sequencer"]
+
+
+@dataclass(frozen=True)
+class SequenceConfig:
+    """Settings of the manipulation sequence."""
+
+    approach_distance: float = 0.08
+    """Pre-grasp offset in [m], backwards along the tcp's approach (z) axis."""
+    lift_height: float = 0.08
+    """Height in [m] the object is lifted straight up after a grasp (and lowered before a release)."""
+    retreat_distance: float = 0.08
+    """Distance in [m] the hand backs off along its approach axis after a release."""
+    cartesian_step: float = 0.01
+    """Spacing in [m] of the IK waypoints of straight (Cartesian) moves."""
+    max_joint_jump: float = 0.25
+    """Largest joint-space step in [rad] between IK waypoints of a straight move; a larger one
+    means the IK branch flipped and the straight move fails."""
+    max_grasp_width: float = 0.07
+    """Widest grasp in [m] used: free moves keep the fingers fully open (0.08 m), so this leaves
+    5 mm on each side when approaching."""
+    planner: PlannerConfig = field(default_factory=PlannerConfig)
+    """Settings of the transit planner (OMPL)."""
+    ik: IKConfig = field(default_factory=IKConfig)
+    """Settings of the IK solver."""
+
+    def __post_init__(self):
+        for name in ("approach_distance", "lift_height", "retreat_distance", "cartesian_step", "max_joint_jump"):
+            v = getattr(self, name)
+            if not (np.isfinite(v) and v > 0):
+                raise InvalidConfig(f"SequenceConfig.{name} must be a positive number, got {v!r}")
+        if not 0 < self.max_grasp_width <= robot.MAX_OPENING:
+            raise InvalidConfig(f"SequenceConfig.max_grasp_width must be in (0, {robot.MAX_OPENING}], got {self.max_grasp_width}")
+
+
+@dataclass
+class Segment:
+    """One planned segment of a sequence.
+
+    Attributes:
+        name: ``"pick"`` (free move ending in a grasp) or ``"place"`` (holding, ending in a release).
+        success: whether every IK, straight move and transit succeeded.
+        cost: the paper's ``m`` of this segment (``FAIL_COST`` on failure).
+        q_end: (7,) final configuration in [rad] (None on failure).
+        steps: the plan steps of the segment.
+        reason: why it failed ("" on success).
+        plan_time: seconds spent planning it.
+    """
+
+    name: str
+    success: bool
+    cost: float
+    q_end: np.ndarray | None = None
+    steps: list[Step] = field(default_factory=list)
+    reason: str = ""
+    plan_time: float = 0.0
+
+
+@dataclass
+class SequenceResult:
+    """A whole candidate sequence ``(p_I, g_0, g_I)``.
+
+    Attributes:
+        success: all segments succeeded.
+        cost: the plan metric ``10 * sum(segment costs)``.
+        segment_costs: the paper's ``m`` of each segment.
+        steps: the plan steps of the whole sequence (empty on failure).
+        reorientation_poses: (K, 7) intermediate placements (K = 0 for the direct sequence).
+        reason: the first failure.
+    """
+
+    success: bool
+    cost: float
+    segment_costs: list[float]
+    steps: list[Step]
+    reorientation_poses: np.ndarray
+    reason: str = ""
+
+
+def _translate(t: np.ndarray, local=(0.0, 0.0, 0.0), world=(0.0, 0.0, 0.0)) -> np.ndarray:
+    out = t.copy()
+    out[:3, 3] = t[:3, 3] + t[:3, :3] @ np.asarray(local) + np.asarray(world)
+    return out
+
+
+def _failed(name: str, reason: str, t0: float) -> Segment:
+    return Segment(name, False, FAIL_COST, reason=reason, plan_time=time.perf_counter() - t0)
+
+
+class Sequencer:
+    """Plans manipulation segments in one problem's scene, caching results by their inputs.
+
+    Args:
+        problem: the problem.
+        config: sequence settings.
+        scene: an existing scene of the problem (built if None).
+    """
+
+    def __init__(self, problem: Problem, config: SequenceConfig = SequenceConfig(), scene: Scene | None = None):
+        self.problem = problem
+        self.config = config
+        self.scene = scene or Scene(problem)
+        self.checker = CollisionChecker(self.scene)
+        self.q_start = np.asarray(problem.robot_q if problem.robot_q is not None else robot.HOME_Q, dtype=float)
+        self._cache: dict = {}
+        self.n_segments_planned = 0
+        self.n_transits = 0
+
+    # ------------------------------------------------------------------ states
+
+    def _free(self, object_pose: np.ndarray) -> None:
+        self.checker.release(object_pose=object_pose, finger_opening=robot.MAX_OPENING)
+
+    def _held(self, t_tcp_obj: np.ndarray, width: float, allow_table: bool) -> None:
+        self.checker.set_attached(t_tcp_obj, finger_opening=width, allow_table_contact=allow_table)
+
+    # -------------------------------------------------------------- primitives
+
+    def _ik(self, target: np.ndarray, q_seed: np.ndarray):
+        return solve_ik(self.scene, target, q_seed, self.config.ik, validity_fn=self.checker.is_valid)
+
+    def _straight(self, q_from: np.ndarray, t_to: np.ndarray) -> np.ndarray | None:
+        """Joint path (N, 7) that moves the tcp on a straight line from ``q_from``'s pose to ``t_to``.
+
+        Waypoints every ``cartesian_step`` are solved by IK, each seeded by the previous; the path
+        is then collision-checked densely in the checker's current state. None on failure.
+        """
+        cfg = self.config
+        t_from = tcp_pose(self.scene, q_from)
+        dist = float(np.linalg.norm(t_to[:3, 3] - t_from[:3, 3]))
+        n = max(1, int(np.ceil(dist / cfg.cartesian_step)))
+        ik_cfg = IKConfig(**{**cfg.ik.__dict__, "n_seeds": 0})
+        path = [q_from]
+        for k in range(1, n + 1):
+            target = t_from.copy()
+            target[:3, 3] = t_from[:3, 3] + (t_to[:3, 3] - t_from[:3, 3]) * (k / n)
+            target[:3, :3] = t_to[:3, :3] if k == n else t_from[:3, :3]
+            res = solve_ik(self.scene, target, path[-1], ik_cfg)
+            if not res.success or np.linalg.norm(res.q - path[-1]) > cfg.max_joint_jump:
+                return None
+            path.append(res.q)
+        path = np.asarray(path)
+        return path if self.checker.check_path(path) else None
+
+    def _transit(self, q_a: np.ndarray, q_b: np.ndarray, key) -> np.ndarray | None:
+        seed = zlib.crc32(repr(key).encode()) ^ self.config.planner.seed
+        cfg = PlannerConfig(**{**self.config.planner.__dict__, "seed": seed})
+        self.n_transits += 1
+        res = plan_path(self.checker, q_a, q_b, cfg)
+        return res.path if res.success else None
+
+    # ---------------------------------------------------------------- segments
+
+    def pick(self, key, q_from: np.ndarray, object_pose: np.ndarray, t_grasp: np.ndarray, retreat: bool) -> Segment:
+        """Free segment: (retreat from the released object,) transit, approach, grasp.
+
+        Args:
+            key: cache key identifying the segment's inputs.
+            q_from: (7,) configuration the segment starts at.
+            object_pose: (7,) where the object rests.
+            t_grasp: (4, 4) world tcp transform of the grasp.
+            retreat: whether to back off first (``q_from`` is at a release).
+        """
+        if key in self._cache:
+            return self._cache[key]
+        t0 = time.perf_counter()
+        cfg = self.config
+        self._free(object_pose)
+        pieces = []
+        q_cur = q_from
+        if retreat:
+            back = self._straight(q_cur, _translate(tcp_pose(self.scene, q_cur), local=(0, 0, -cfg.retreat_distance)))
+            if back is None:
+                seg = _failed("pick", "retreat after release failed", t0)
+                self._cache[key] = seg
+                return seg
+            pieces.append(back)
+            q_cur = back[-1]
+        # Seeded from the start configuration, so a grasp's configuration depends on the grasp
+        # alone and later segments can be cached by grasp.
+        ik = self._ik(t_grasp, self.q_start)
+        if not ik.success:
+            seg = _failed("pick", "no collision-free IK solution for the grasp", t0)
+        else:
+            up = self._straight(ik.q, _translate(t_grasp, local=(0, 0, -cfg.approach_distance)))
+            if up is None:
+                seg = _failed("pick", "straight approach to the grasp is blocked", t0)
+            else:
+                transit = self._transit(q_cur, up[-1], ("transit-free", key))
+                if transit is None:
+                    seg = _failed("pick", "transit to the pre-grasp failed", t0)
+                else:
+                    pieces += [transit, up[::-1]]
+                    path = np.concatenate([pieces[0]] + [p[1:] for p in pieces[1:]])
+                    seg = Segment("pick", True, path_cost(path), path[-1], [Step.move(path, holding=False)], "", time.perf_counter() - t0)
+        self.n_segments_planned += 1
+        self._cache[key] = seg
+        return seg
+
+    def place(self, key, q_grasp: np.ndarray, object_pose: np.ndarray, t_grasp: np.ndarray, width: float,
+              target_pose: np.ndarray, final_retreat: bool) -> Segment:
+        """Holding segment: lift, transit, set down at ``target_pose``, release (, retreat).
+
+        Args:
+            key: cache key identifying the segment's inputs.
+            q_grasp: (7,) grasp configuration the segment starts at.
+            object_pose: (7,) where the object rests when grasped.
+            t_grasp: (4, 4) world tcp transform of the grasp at ``object_pose``.
+            width: grasp width in [m].
+            target_pose: (7,) where the object is set down.
+            final_retreat: append the retreat after the release (last segment).
+        """
+        if key in self._cache:
+            return self._cache[key]
+        t0 = time.perf_counter()
+        cfg = self.config
+        t_tcp_obj = invert(t_grasp) @ pose_to_matrix(object_pose)
+        t_place = pose_to_matrix(target_pose) @ invert(t_tcp_obj)
+        lift_w = (0.0, 0.0, cfg.lift_height)
+        self._held(t_tcp_obj, width, allow_table=True)
+        lift = self._straight(q_grasp, _translate(t_grasp, world=lift_w))
+        seg = None
+        if lift is None:
+            seg = _failed("place", "straight lift is blocked", t0)
+        else:
+            ik = self._ik(t_place, lift[-1])
+            if not ik.success:
+                seg = _failed("place", "no collision-free IK solution for the placement", t0)
+        if seg is None:
+            down_rev = self._straight(ik.q, _translate(t_place, world=lift_w))
+            if down_rev is None:
+                seg = _failed("place", "straight set-down is blocked", t0)
+        if seg is None:
+            self._held(t_tcp_obj, width, allow_table=False)
+            transit = self._transit(lift[-1], down_rev[-1], ("transit-held", key))
+            if transit is None:
+                seg = _failed("place", "transit while holding failed", t0)
+        if seg is None:
+            path = np.concatenate([lift, transit[1:], down_rev[::-1][1:]])
+            steps = [Step.move(path, holding=True), Step.release()]
+            q_end = path[-1]
+            if final_retreat:
+                self._free(target_pose)
+                back = self._straight(q_end, _translate(t_place, local=(0, 0, -cfg.retreat_distance)))
+                if back is None:
+                    seg = _failed("place", "retreat after the final release failed", t0)
+                else:
+                    steps.append(Step.move(back, holding=False))
+                    path = np.concatenate([path, back[1:]])
+                    q_end = back[-1]
+            if seg is None:
+                seg = Segment("place", True, path_cost(path), q_end, steps, "", time.perf_counter() - t0)
+        self.n_segments_planned += 1
+        self._cache[key] = seg
+        return seg
+
+    # -------------------------------------------------------------- sequences
+
+    def sequence(self, p_i: np.ndarray | None, i_pose: int, g0: int, t_g0: np.ndarray, w0: float,
+                 g_i: int | None = None, t_gi: np.ndarray | None = None, wi: float | None = None) -> SequenceResult:
+        """Plan a whole sequence; ``p_i = None`` means the direct sequence (``p_I = p_T``).
+
+        Args:
+            p_i: (7,) reorientation pose, or None for the direct sequence.
+            i_pose: index of ``p_i`` in the candidate set (a cache key).
+            g0: index of ``g_0`` in the object's grasp set (a cache key).
+            t_g0: (4, 4) world tcp transform of ``g_0`` at the start pose.
+            w0: width of ``g_0`` in [m].
+            g_i, t_gi, wi: the same for ``g_I`` at ``p_i`` (ignored for the direct sequence).
+        """
+        prob = self.problem
+        p0, pt = prob.start_pose, prob.goal_pose
+        segs = []
+        s1 = self.pick(("pick", g0), self.q_start, p0, t_g0, retreat=False)
+        segs.append(s1)
+        if s1.success:
+            target = pt if p_i is None else p_i
+            s2 = self.place(("place0", g0, i_pose), s1.q_end, p0, t_g0, w0, target, final_retreat=p_i is None)
+            segs.append(s2)
+            if s2.success and p_i is not None:
+                s3 = self.pick(("pick-i", g0, i_pose, g_i), s2.q_end, p_i, t_gi, retreat=True)
+                segs.append(s3)
+                if s3.success:
+                    s4 = self.place(("place-i", i_pose, g_i), s3.q_end, p_i, t_gi, wi, pt, final_retreat=True)
+                    segs.append(s4)
+        n_needed = 2 if p_i is None else 4
+        costs = [s.cost for s in segs] + [FAIL_COST] * (n_needed - len(segs))
+        ok = len(segs) == n_needed and all(s.success for s in segs)
+        steps: list[Step] = []
+        if ok:
+            widths = [w0] if p_i is None else [w0, wi]
+            for k, s in enumerate(segs):
+                steps += s.steps
+                if s.name == "pick":
+                    steps.append(Step.grasp(widths[k // 2]))
+        reason = next((s.reason for s in segs if not s.success), "")
+        rp = np.zeros((0, 7)) if p_i is None else np.asarray(p_i, dtype=float)[None]
+        return SequenceResult(ok, plan_metric(costs), costs, steps, rp, reason)
