@@ -261,6 +261,7 @@ class CollisionChecker:
         m.geom_gap[:] = 0.0
         m.geom_margin[self.robot_geoms] = self.padding
         m.geom_margin[self.held_geoms] = self.padding
+        self._sync_bodies()
         m.opt.disableflags |= int(mujoco.mjtDisableBit.mjDSBL_FILTERPARENT)
 
         self.data.qpos[:] = scene.data.qpos
@@ -310,8 +311,9 @@ class CollisionChecker:
                 pos=g.pos,
                 quat=g.quat,
                 group=g.group,
-                contype=0,
-                conaffinity=0,
+                # colliding at compile time, so the compiler builds the body's bounding volumes
+                contype=_HELD_OBJECT_BITS[0],
+                conaffinity=_HELD_OBJECT_BITS[1],
                 density=0.0,
                 rgba=[0.2, 0.8, 0.3, 0.5],
             )
@@ -322,6 +324,24 @@ class CollisionChecker:
     def _set_bits(self, geoms: np.ndarray, bits: tuple[int, int]) -> None:
         self.model.geom_contype[geoms] = bits[0]
         self.model.geom_conaffinity[geoms] = bits[1]
+        self._sync_bodies()
+
+    def _sync_bodies(self) -> None:
+        """Recompute the per-body fields the broadphase reads from the geoms' bits and margins.
+
+        The compiler stores the OR of a body's geom bits and the largest geom margin per body;
+        MuJoCo's broadphase prunes whole bodies with them, so they must follow every change.
+        """
+        m = self.model
+        ct = np.zeros(m.nbody, dtype=m.body_contype.dtype)
+        ca = np.zeros(m.nbody, dtype=m.body_conaffinity.dtype)
+        margin = np.zeros(m.nbody)
+        np.bitwise_or.at(ct, m.geom_bodyid, m.geom_contype)
+        np.bitwise_or.at(ca, m.geom_bodyid, m.geom_conaffinity)
+        np.maximum.at(margin, m.geom_bodyid, m.geom_margin)
+        m.body_contype[:] = ct
+        m.body_conaffinity[:] = ca
+        m.body_margin[:] = margin
         self._batch = None
 
     def set_finger_opening(self, finger_opening: float) -> None:
@@ -615,6 +635,7 @@ class CollisionChecker:
             if not (math.isfinite(max_distance) and max_distance >= 0):
                 raise InvalidConfig(f"max_distance: must be >= 0 m, got {max_distance!r}")
             m.geom_margin[(m.geom_contype != 0) | (m.geom_conaffinity != 0)] = max_distance
+            self._sync_bodies()
         try:
             d.qpos[self.arm_qpos] = q
             mujoco.mj_kinematics(m, d)
@@ -636,7 +657,9 @@ class CollisionChecker:
                     )
                 )
         finally:
-            m.geom_margin[:] = saved
+            if max_distance is not None:
+                m.geom_margin[:] = saved
+                self._sync_bodies()
         return sorted(out, key=lambda c: c.dist)
 
     def min_distance(self, q: np.ndarray, max_distance: float = 0.1) -> DistanceReport:
