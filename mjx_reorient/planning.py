@@ -285,6 +285,8 @@ def _finish(
 ) -> PathResult:
     ok = raw is not None
     path = costs.resample_path(raw) if ok else None
+    if ok:
+        path[-1] = raw[-1]  # exactly the goal, not a + 1.0 * (b - a)
     length = float(np.sum(np.linalg.norm(np.diff(raw, axis=0), axis=1))) if ok else 0.0
     return PathResult(
         success=ok,
