@@ -76,6 +76,9 @@ class ExecConfig:
     """``model.opt.noslip_iterations`` override; None keeps the model's."""
     elliptic_cone: bool | None = None
     """Force elliptic (True) or pyramidal (False) friction cones; None keeps the model's."""
+    grip_friction: float | None = None
+    """Sliding friction coefficient set on the finger pads and the object's geoms (MuJoCo takes
+    the larger of a pair's); None keeps the model's (pads 1.2, object 1.0)."""
     video_fps: float = 30.0
     """Frames per second of a video (a frame every ``1 / video_fps`` simulated seconds)."""
     video_size: tuple[int, int] = (640, 480)
@@ -117,6 +120,12 @@ class ExecConfig:
             )
         if self.impratio is not None and not self.impratio >= 1:
             raise InvalidConfig(f"ExecConfig.impratio must be >= 1, got {self.impratio!r}")
+        if self.grip_friction is not None and not (
+            math.isfinite(self.grip_friction) and self.grip_friction >= 0
+        ):
+            raise InvalidConfig(
+                f"ExecConfig.grip_friction must be >= 0, got {self.grip_friction!r}"
+            )
         if self.noslip_iterations is not None and not self.noslip_iterations >= 0:
             raise InvalidConfig(
                 f"ExecConfig.noslip_iterations must be >= 0, got {self.noslip_iterations!r}"
@@ -168,7 +177,8 @@ class ExecResult:
 
 
 class _Recorder:
-    """Frames every ``1 / fps`` simulated seconds (MP4 via imageio when installed), else keyframes."""
+    """Frames every ``1 / fps`` simulated seconds into an MP4 (imageio + ffmpeg) or an animated GIF
+    (Pillow, for a ``.gif`` path); without imageio, PNG keyframes after each step instead."""
 
     def __init__(self, model, path: str | Path, config: ExecConfig):
         os.environ.setdefault("MUJOCO_GL", "osmesa")
@@ -176,6 +186,7 @@ class _Recorder:
         from mjx_reorient.render import RenderError
 
         self.path = Path(path)
+        self.path.parent.mkdir(parents=True, exist_ok=True)
         w = min(int(config.video_size[0]), int(model.vis.global_.offwidth))
         h = min(int(config.video_size[1]), int(model.vis.global_.offheight))
         try:
@@ -183,40 +194,50 @@ class _Recorder:
         except Exception as e:  # no GL: one clear line
             raise RenderError(
                 f"cannot render video with MUJOCO_GL={os.environ['MUJOCO_GL']} ({type(e).__name__}: {e}); "
-                "install libosmesa6 or use MUJOCO_GL=egl"
+                "install libosmesa6 and set MUJOCO_GL=osmesa PYOPENGL_PLATFORM=osmesa before importing mujoco"
             ) from None
-        try:
-            import imageio.v2 as imageio  # noqa: F401
+        self.camera = (
+            "overview"
+            if mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_CAMERA, "overview") >= 0
+            else -1
+        )
+        self.writer = None
+        self.gif: list | None = None
+        self.frames_dir: Path | None = None
+        if self.path.suffix.lower() == ".gif":
+            self.gif = []
+        else:
+            try:
+                import imageio.v2 as imageio
 
-            self.writer = imageio.get_writer(str(self.path), fps=config.video_fps)
-        except Exception:  # imageio or its ffmpeg backend missing: PNG keyframes instead
-            self.writer = None
-            self.frames_dir = self.path.with_suffix("") if self.path.suffix else self.path
-            self.frames_dir.mkdir(parents=True, exist_ok=True)
+                self.writer = imageio.get_writer(str(self.path), fps=config.video_fps)
+            except Exception:  # imageio or its ffmpeg backend missing: PNG keyframes instead
+                self.frames_dir = self.path.with_suffix("") if self.path.suffix else self.path
+                self.frames_dir.mkdir(parents=True, exist_ok=True)
+        self.fps = config.video_fps
         self.period = 1.0 / config.video_fps
         self.next_t = 0.0
         self.n_key = 0
 
     @property
     def output(self) -> str:
-        return str(self.path if self.writer is not None else self.frames_dir)
+        return str(self.frames_dir if self.frames_dir is not None else self.path)
 
     def _render(self, data) -> np.ndarray:
-        camera = (
-            "overview"
-            if mujoco.mj_name2id(data.model, mujoco.mjtObj.mjOBJ_CAMERA, "overview") >= 0
-            else -1
-        )
-        self.renderer.update_scene(data, camera=camera)
+        self.renderer.update_scene(data, camera=self.camera)
         return np.asarray(self.renderer.render())
 
     def tick(self, data) -> None:
-        if self.writer is not None and data.time >= self.next_t:
-            self.writer.append_data(self._render(data))
+        if self.frames_dir is None and data.time >= self.next_t:
+            frame = self._render(data)
+            if self.writer is not None:
+                self.writer.append_data(frame)
+            else:
+                self.gif.append(frame)
             self.next_t += self.period
 
     def keyframe(self, data, label: str) -> None:
-        if self.writer is None:
+        if self.frames_dir is not None:
             from PIL import Image
 
             Image.fromarray(self._render(data)).save(
@@ -227,6 +248,17 @@ class _Recorder:
     def close(self) -> None:
         if self.writer is not None:
             self.writer.close()
+        if self.gif:
+            from PIL import Image
+
+            imgs = [Image.fromarray(f) for f in self.gif]
+            imgs[0].save(
+                self.path,
+                save_all=True,
+                append_images=imgs[1:],
+                duration=int(round(1000 / self.fps)),
+                loop=0,
+            )
         self.renderer.close()
 
 
@@ -252,6 +284,14 @@ class _Runner:
                 if config.elliptic_cone
                 else mujoco.mjtCone.mjCONE_PYRAMIDAL
             )
+        if config.grip_friction is not None:
+            fingers = [
+                mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, b)
+                for b in ("left_finger", "right_finger")
+            ]
+            pads = [g for g in self.scene.robot_geoms if m.geom_bodyid[g] in fingers]
+            for g in [*pads, *self.scene.object_geoms]:
+                m.geom_friction[g, 0] = config.grip_friction
         self.data = d = mujoco.MjData(m)
         self.dt = float(m.opt.timestep)
         self.arm_act = np.array(
@@ -402,8 +442,11 @@ def execute_plan(
         plan: the plan (``no_solution`` plans fail at once).
         problem: the problem it solves.
         config: settings.
-        video: optional output path; an MP4 when ``imageio`` with ffmpeg is installed, else a
-            folder (the path without its suffix) of PNG keyframes, one after each step.
+        video: optional output path. ``*.gif``: an animated GIF (Pillow) of frames every
+            ``1 / video_fps`` simulated seconds; otherwise an MP4 when ``imageio`` with ffmpeg is
+            installed, else a folder (the path without its suffix) of PNG keyframes: the start,
+            one after each step, the end. Rendering needs ``MUJOCO_GL`` set before ``mujoco``
+            is imported (osmesa on CPU machines).
 
     Returns:
         An :class:`ExecResult`.
