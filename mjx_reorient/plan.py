@@ -586,15 +586,9 @@ def pose_error(a: np.ndarray, b: np.ndarray) -> tuple[float, float]:
     return dp, dr
 
 
-# Geom categories of the checker.
-_NONE, _ROBOT, _PAD, _OBJECT, _TABLE, _CLUTTER = range(6)
-_CAT_NAME = {
-    _ROBOT: "robot",
-    _PAD: "robot",
-    _OBJECT: "object",
-    _TABLE: "table",
-    _CLUTTER: "clutter",
-}
+# Geom categories of the checker: robot links, finger pads, the hand, object, table, clutter.
+_NONE, _ROBOT, _PAD, _HAND, _OBJECT, _TABLE, _CLUTTER = range(7)
+_GRIPPER_OR_ROBOT = (_ROBOT, _PAD, _HAND)
 
 
 class _Checker:
@@ -619,6 +613,8 @@ class _Checker:
         self.left_pads = [g for g in self.pads if m.geom_bodyid[g] == fingers[0]]
         self.right_pads = [g for g in self.pads if m.geom_bodyid[g] == fingers[1]]
         cat[self.pads] = _PAD
+        hand = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, "hand")
+        cat[[g for g in self.scene.robot_geoms if m.geom_bodyid[g] == hand]] = _HAND
         cat[self.scene.object_geoms] = _OBJECT
         cat[self.scene.table_geom] = _TABLE
         cat[self.scene.clutter_geoms] = _CLUTTER
@@ -693,26 +689,33 @@ class _Checker:
             if depth <= self.cfg.contact_tol:
                 continue
             g1, g2 = int(c.geom[0]), int(c.geom[1])
-            a, b = sorted((int(self.cat[g1]), int(self.cat[g2])))
-            if a == _NONE:
+            ca, cb = int(self.cat[g1]), int(self.cat[g2])
+            if _NONE in (ca, cb):
                 continue
-            if a in (_ROBOT, _PAD) and b in (_ROBOT, _PAD):
+            if ca in _GRIPPER_OR_ROBOT and cb in _GRIPPER_OR_ROBOT:
                 out.append(("self-collision", g1, g2, depth))
-            elif a in (_ROBOT, _PAD) and b in (_TABLE, _CLUTTER):
-                out.append(("robot-obstacle", g1, g2, depth))
-            elif a == _ROBOT and b == _OBJECT:
-                out.append(("robot-object", g1, g2, depth))
-            elif a == _PAD and b == _OBJECT and not holding:
-                out.append(("robot-object", g1, g2, depth))
-            elif a == _OBJECT and b == _CLUTTER and holding:
+                continue
+            if cb in _GRIPPER_OR_ROBOT:
+                ca, cb, g1, g2 = cb, ca, g2, g1
+            if ca in _GRIPPER_OR_ROBOT:
+                if cb in (_TABLE, _CLUTTER):
+                    out.append(("robot-obstacle", g1, g2, depth))
+                elif cb == _OBJECT:
+                    held_ok = holding and (
+                        ca == _PAD or (ca == _HAND and depth <= self.cfg.grasp_penetration_tol)
+                    )
+                    if not held_ok:
+                        out.append(("robot-object", g1, g2, depth))
+                continue
+            if cb == _OBJECT:
+                ca, cb, g1, g2 = cb, ca, g2, g1
+            if ca == _OBJECT and cb == _CLUTTER and holding:
                 out.append(("object-clutter", g1, g2, depth))
-            elif a == _OBJECT and b == _TABLE and holding and not table_ok:
+            elif ca == _OBJECT and cb == _TABLE and holding and not table_ok:
                 out.append(("object-table", g1, g2, depth))
         return out
 
     def describe(self, rule: str, g1: int, g2: int, depth: float) -> str:
-        if self.cat[g1] == _OBJECT or self.cat[g1] in (_TABLE, _CLUTTER):
-            g1, g2 = g2, g1
         what = {
             "self-collision": "self-collision",
             "robot-obstacle": "robot touches an obstacle",
@@ -720,7 +723,7 @@ class _Checker:
             "object-clutter": "carried object touches clutter",
             "object-table": "carried object touches the table away from its pick/place spot",
         }[rule]
-        return f"{what}: {self.gname(g1)} and {self.gname(g2)} ({depth * 1000:.1f} mm deep)"
+        return f"{what}: {self.gname(g1)} and {self.gname(g2)} ({depth * 1000:.2f} mm deep)"
 
     # -- steps --------------------------------------------------------------------------------
 
@@ -900,6 +903,7 @@ def check_plan(plan: Plan, problem: Problem, config: CheckConfig = CheckConfig()
 
     * A ``no_solution`` plan is valid iff it has no steps and a reason. A solved plan has steps,
       and its start and goal poses are the problem's.
+    * Contacts count when MuJoCo reports them deeper than ``contact_tol`` (0: any penetration).
     * The first move starts at the problem's ``robot_q`` and each move where the arm stopped
       (``continuity_tol`` per joint); every waypoint is within the joint limits; consecutive
       waypoints are at most ``max_waypoint_step`` apart (L2); the straight lines between them are
@@ -909,10 +913,12 @@ def check_plan(plan: Plan, problem: Problem, config: CheckConfig = CheckConfig()
     * A grasp needs ``0 <= width <= 0.08`` m; at ``width / 2`` per finger each finger pad is
       within ``grasp_gap_tol`` of the object (or penetrates it by at most
       ``grasp_penetration_tol``, by ``mujoco.mj_geomDistance``), rays along the closing direction
-      across the pads hit the object, and only the pads touch it. The grasp fixes the
+      across the pads hit the object, and only the gripper touches it (pads at any depth, the
+      hand up to ``grasp_penetration_tol``). The grasp fixes the
       object-in-tcp transform from the current object and ``tcp`` poses.
     * Holding: the object moves rigidly with the ``tcp``; the robot never touches table or clutter
-      (nor itself), the object never touches clutter nor a robot geom other than the pads, and the
+      (nor itself), the object never touches clutter nor a robot geom other than the gripper (as
+      at the grasp), and the
       object may touch the table only while lifting off or setting down, defined as: its lowest
       point is at most ``table_touch_depth`` below the table top and its origin is within
       ``lift_radius`` (horizontally) of its pick-up pose or of its pose at the next release.
