@@ -1,0 +1,1003 @@
+"""Vectorized collision checking of Panda configurations on MJX: the kernel of batched planning.
+
+The planning kernel (:func:`check_config`) keeps ``mujoco.mjx.kinematics`` for the body poses and
+replaces MJX's contact pipeline (whose capsule-box test misses contacts, see LEADS.md) by simple,
+conservative geometry built once on the host from a :class:`~mjx_reorient.scene.Scene`:
+
+* robot capsules (and spheres) become chains of spheres whose union covers the capsule, at most
+  ``capsule_tolerance`` [m] larger than it; robot boxes (hand, fingers, base) stay exact boxes;
+* obstacles are exact: boxes (the table, box clutter) use the exact box signed distance and a full
+  15-axis separating-axis test; convex meshes (clutter pieces, the object at rest) are polytopes
+  given as supporting half-spaces ``n . x <= h(n)``: their face planes plus extra supporting planes
+  whose normals interpolate across sharp edges and at vertices. ``max(n . x - h(n))`` is the exact
+  signed distance inside and a lower bound outside, so the test never calls a penetrating
+  configuration free, and the extra planes keep the bound within a few per cent near edges;
+* a carried object is the same polytopes moved by the tcp pose; polytope-polytope and
+  box-polytope tests use the face normals of both (no edge-edge axes: conservative).
+
+Only the geom pairs MuJoCo C itself checks are tested (contype/conaffinity, ``<exclude>``, the
+weld and parent-child filters; :func:`checked_geom_pairs`), so "free" means the same thing as in
+``mujoco.mj_collision``. Every distance is a lower bound of the true one, minus ``padding``.
+
+The second backend (:func:`mjx_contact_check`) runs MJX's own ``mjx.collision``; it is here to be
+measured against the kernel, not to plan with. :class:`ReferenceChecker` is the MuJoCo C ground
+truth of the same query (``mj_kinematics`` + ``mj_collision``), used by the tests and benchmarks.
+
+Set ``XLA_FLAGS=--xla_cpu_use_fusion_emitters=false`` before importing jax on a CPU (LEADS.md).
+"""
+
+from __future__ import annotations
+
+import copy
+import math
+from collections.abc import Sequence
+
+import jax
+import jax.numpy as jnp
+import mujoco
+import numpy as np
+from flax import struct
+from mujoco import mjx
+from scipy.spatial import ConvexHull
+
+from mjx_reorient import robot
+from mjx_reorient.errors import InvalidConfig
+from mjx_reorient.geometry import check_pose, pose_to_matrix
+
+__all__ = [
+    "FAR",
+    "HAND_BODIES",
+    "SphereModel",
+    "ContactModel",
+    "checked_geom_pairs",
+    "capsule_spheres",
+    "polytope_planes",
+    "make_sphere_kernel",
+    "set_object_pose",
+    "check_config",
+    "BatchChecker",
+    "make_contact_model",
+    "mjx_contact_check",
+    "ReferenceChecker",
+]
+
+FAR = 1.0e3
+"""Distance in [m] reported for pairs that are not checked (and for an empty scene)."""
+
+HAND_BODIES = ("hand", "left_finger", "right_finger")
+"""Bodies that hold a carried object: never tested against it."""
+
+
+# ---------------------------------------------------------------------------------------------
+# Host-side geometry
+
+
+def checked_geom_pairs(model: mujoco.MjModel) -> np.ndarray:
+    """The geom pairs MuJoCo C's ``mj_collision`` tests, as ``(P, 2)`` ids with ``g1 < g2``.
+
+    A pair is tested when its contype/conaffinity bits match, the geoms sit on different weld
+    bodies, the bodies are not parent and child (unless ``mjDSBL_FILTERPARENT``; a body welded
+    to the world is never filtered as a parent), and the body pair is not ``<exclude>``-ed;
+    explicit ``<pair>`` elements are added. Broad-phase culling by bounding volumes is ignored.
+    """
+    g1, g2 = np.triu_indices(model.ngeom, 1)
+    ct, ca = model.geom_contype, model.geom_conaffinity
+    compat = ((ct[g1] & ca[g2]) | (ct[g2] & ca[g1])) != 0
+    b1, b2 = model.geom_bodyid[g1], model.geom_bodyid[g2]
+    weld = model.body_weldid
+    w1, w2 = weld[b1], weld[b2]
+    p1, p2 = weld[model.body_parentid[w1]], weld[model.body_parentid[w2]]
+    filter_parent = not (model.opt.disableflags & mujoco.mjtDisableBit.mjDSBL_FILTERPARENT)
+    parent = filter_parent & (w1 != 0) & (w2 != 0) & ((w1 == p2) | (w2 == p1))
+    lo, hi = np.minimum(b1, b2), np.maximum(b1, b2)
+    excluded = np.isin((lo.astype(np.int64) << 16) + hi, np.asarray(model.exclude_signature))
+    keep = compat & (w1 != w2) & ~parent & ~excluded
+    pairs = np.stack([g1[keep], g2[keep]], axis=1)
+    if model.npair:
+        extra = np.sort(np.stack([model.pair_geom1, model.pair_geom2], axis=1), axis=1)
+        pairs = np.unique(np.concatenate([pairs, extra]), axis=0)
+    return pairs.astype(np.int64)
+
+
+def capsule_spheres(
+    radius: float, half_length: float, tolerance: float
+) -> tuple[np.ndarray, float]:
+    """Spheres on a capsule's axis whose union covers it, at most ``tolerance`` [m] larger.
+
+    Args:
+        radius: capsule radius [m].
+        half_length: half length of the axis segment [m] (0 for a sphere).
+        tolerance: largest excess radius [m] over the capsule, > 0.
+
+    Returns:
+        ``(z, r)``: centres along the local z axis, shape (n,), [m]; and their common radius [m].
+        Neighbouring spheres of radius ``r = sqrt(radius^2 + (step/2)^2)`` meet on a circle of
+        the capsule's radius, so the union covers the cylinder; the end spheres cover the caps.
+    """
+    if half_length <= 0:
+        return np.zeros(1), float(radius)
+    step = 2.0 * math.sqrt((radius + tolerance) ** 2 - radius**2)
+    n = int(math.ceil(2.0 * half_length / step)) + 1
+    z = np.linspace(-half_length, half_length, n)
+    step = 2.0 * half_length / (n - 1)
+    return z, float(math.sqrt(radius**2 + (step / 2.0) ** 2))
+
+
+def _slerp(a: np.ndarray, b: np.ndarray, t: np.ndarray) -> np.ndarray:
+    angle = math.acos(float(np.clip(a @ b, -1.0, 1.0)))
+    s = math.sin(angle)
+    return (np.sin((1 - t) * angle)[:, None] * a + np.sin(t * angle)[:, None] * b) / s
+
+
+def polytope_planes(points: np.ndarray, max_angle: float = math.radians(20.0)) -> np.ndarray:
+    """Supporting half-spaces ``n . x <= h`` of the convex hull of ``points``.
+
+    The face planes, plus planes whose unit normals interpolate across every edge whose faces
+    meet at more than ``max_angle`` [rad], plus one per vertex along the mean of its faces'
+    normals; every plane touches the hull (``h = max_v n . v``). ``max(n . x - h)`` over them
+    is the exact signed distance inside the hull and a lower bound outside; near an interpolated
+    edge it is at least ``cos(max_angle / 2)`` times the true distance.
+
+    Args:
+        points: (V, 3) points [m]; at least 4, not coplanar.
+        max_angle: largest angle [rad] between neighbouring interpolated normals.
+
+    Returns:
+        (P, 4) rows ``[nx, ny, nz, h]``, unit normals, [m].
+
+    Raises:
+        InvalidConfig: if the points span no volume.
+    """
+    pts = np.asarray(points, dtype=float)
+    try:
+        hull = ConvexHull(pts)
+    except Exception as e:  # noqa: BLE001 - qhull raises its own error types
+        raise InvalidConfig(f"convex piece with {len(pts)} points spans no volume ({e})") from None
+    normals = hull.equations[:, :3]
+    dirs = [normals]
+    for i, nbrs in enumerate(hull.neighbors):
+        for j in nbrs:
+            if j <= i:
+                continue
+            angle = math.acos(float(np.clip(normals[i] @ normals[j], -1.0, 1.0)))
+            if angle > max_angle:
+                k = int(math.ceil(angle / max_angle))
+                dirs.append(_slerp(normals[i], normals[j], np.arange(1, k) / k))
+    vert_dirs = np.zeros((len(pts), 3))
+    for tri, n in zip(hull.simplices, normals, strict=True):
+        vert_dirs[tri] += n
+    used = np.unique(hull.simplices)
+    dirs.append(vert_dirs[used])
+    d = np.concatenate(dirs)
+    d = d / np.linalg.norm(d, axis=1, keepdims=True)
+    d = np.unique(np.round(d, 9), axis=0)
+    d = d / np.linalg.norm(d, axis=1, keepdims=True)
+    h = (d @ pts[hull.vertices].T).max(axis=1)
+    return np.concatenate([d, h[:, None]], axis=1)
+
+
+def _geom_frame(
+    model: mujoco.MjModel, data: mujoco.MjData, g: int
+) -> tuple[np.ndarray, np.ndarray]:
+    return data.geom_xpos[g].copy(), data.geom_xmat[g].reshape(3, 3).copy()
+
+
+def _geom_local(model: mujoco.MjModel, g: int) -> tuple[np.ndarray, np.ndarray]:
+    rot = np.zeros(9)
+    mujoco.mju_quat2Mat(rot, model.geom_quat[g])
+    return model.geom_pos[g].copy(), rot.reshape(3, 3)
+
+
+def _mesh_vertices(model: mujoco.MjModel, g: int) -> np.ndarray:
+    """Vertices (V, 3) of mesh geom ``g`` in the geom's frame [m]."""
+    mid = model.geom_dataid[g]
+    adr, num = model.mesh_vertadr[mid], model.mesh_vertnum[mid]
+    return np.asarray(model.mesh_vert[adr : adr + num], dtype=float)
+
+
+def _pad_polytopes(
+    planes: list[np.ndarray], verts: list[np.ndarray]
+) -> tuple[np.ndarray, np.ndarray]:
+    """Stack polytopes into (N, Pmax, 4) planes and (N, Vmax, 3) vertices.
+
+    Missing planes are ``[0, 0, 0, FAR]`` (value ``-FAR``, never the max); missing vertices repeat
+    the first vertex (never change a min or max).
+    """
+    pmax = max(len(p) for p in planes)
+    vmax = max(len(v) for v in verts)
+    P = np.zeros((len(planes), pmax, 4))
+    P[:, :, 3] = FAR
+    V = np.zeros((len(verts), vmax, 3))
+    for i, (p, v) in enumerate(zip(planes, verts, strict=True)):
+        P[i, : len(p)] = p
+        V[i] = v[0]
+        V[i, : len(v)] = v
+    return P, V
+
+
+def _far_polytope() -> tuple[np.ndarray, np.ndarray]:
+    """A tiny tetrahedron far away: stands in for an empty list (its pairs are masked off)."""
+    v = np.array([[0, 0, 0], [1e-3, 0, 0], [0, 1e-3, 0], [0, 0, 1e-3]]) + 10 * FAR
+    return polytope_planes(v), v
+
+
+# ---------------------------------------------------------------------------------------------
+# The kernel's parameters
+
+
+@struct.dataclass
+class SphereModel:
+    """Arrays of the planning kernel, built once on the host by :func:`make_sphere_kernel`.
+
+    ``S`` robot spheres, ``K`` robot boxes, ``Ob`` obstacle boxes, ``Oh`` static obstacle polytopes
+    (``Ph`` planes, ``Vh`` vertices each), ``H`` object pieces (``Pq`` planes, ``Vq`` vertices).
+    Lengths in [m]. Masks say which pairs MuJoCo C checks; masked-off pairs never collide.
+    """
+
+    mjx_model: mjx.Model
+    """The scene on MJX (``mjx.put_model``); only ``mjx.kinematics`` runs on it."""
+    data0: mjx.Data
+    """Template data (``mjx.make_data``) whose ``qpos`` each query overwrites."""
+    qpos0: jax.Array
+    """(nq,) qpos of the scene (object at rest where the scene put it)."""
+    arm_qpos: jax.Array
+    """(7,) int qpos addresses of joint1..joint7."""
+    finger_qpos: jax.Array
+    """(2,) int qpos addresses of the finger joints."""
+    tcp_site: jax.Array
+    """() int id of the ``tcp`` site (carried objects move with it)."""
+    padding: jax.Array
+    """() safety margin [m] subtracted from every distance (a pytree leaf: change it freely)."""
+    sph_body: jax.Array
+    """(S,) int body of each robot sphere."""
+    sph_local: jax.Array
+    """(S, 3) sphere centres in their body frame [m]."""
+    sph_radius: jax.Array
+    """(S,) sphere radii [m] (covering, without padding)."""
+    box_body: jax.Array
+    """(K,) int body of each robot box."""
+    box_local_pos: jax.Array
+    """(K, 3) box centres in their body frame [m]."""
+    box_local_rot: jax.Array
+    """(K, 3, 3) box axes (columns) in their body frame."""
+    box_half: jax.Array
+    """(K, 3) box half extents [m]."""
+    obs_box_pos: jax.Array
+    """(Ob, 3) obstacle box centres in the world [m]."""
+    obs_box_rot: jax.Array
+    """(Ob, 3, 3) obstacle box axes (columns) in the world."""
+    obs_box_half: jax.Array
+    """(Ob, 3) obstacle box half extents [m]."""
+    obs_box_is_table: jax.Array
+    """(Ob,) bool: the table (skipped against a carried object when ``allow_table``)."""
+    obs_planes: jax.Array
+    """(Oh, Ph, 4) supporting planes ``[n, h]`` of static obstacle polytopes in the world."""
+    obs_verts: jax.Array
+    """(Oh, Vh, 3) vertices of static obstacle polytopes in the world [m]."""
+    obj_planes: jax.Array
+    """(H, Pq, 4) supporting planes of the object's pieces in the object frame."""
+    obj_verts: jax.Array
+    """(H, Vq, 3) vertices of the object's pieces in the object frame [m]."""
+    obj_valid: jax.Array
+    """(H,) bool: real object pieces (False for the stand-in of an object-less scene)."""
+    object_T: jax.Array
+    """(4, 4) pose of the object at rest in the world (:func:`set_object_pose` moves it)."""
+    m_sph_box: jax.Array
+    """(S, Ob) bool: sphere vs obstacle box checked."""
+    m_sph_poly: jax.Array
+    """(S, Oh) bool: sphere vs static obstacle polytope checked."""
+    m_box_box: jax.Array
+    """(K, Ob) bool: robot box vs obstacle box checked."""
+    m_box_poly: jax.Array
+    """(K, Oh) bool: robot box vs static obstacle polytope checked."""
+    m_sph_obj: jax.Array
+    """(S,) bool: sphere vs the object at rest checked."""
+    m_box_obj: jax.Array
+    """(K,) bool: robot box vs the object at rest checked."""
+    m_sph_held: jax.Array
+    """(S,) bool: sphere vs the carried object checked (arm links, not hand or fingers)."""
+    m_box_held: jax.Array
+    """(K,) bool: robot box vs the carried object checked."""
+    m_held_box: jax.Array
+    """(Ob,) bool: carried object vs obstacle box checked."""
+    m_held_poly: jax.Array
+    """(Oh,) bool: carried object vs static obstacle polytope checked."""
+    cap_body: jax.Array
+    """(C,) int body of each robot capsule (a sphere is a capsule of zero length)."""
+    cap_local: jax.Array
+    """(C, 2, 3) end points of each capsule's axis in its body frame [m]."""
+    cap_radius: jax.Array
+    """(C,) capsule radii [m]."""
+    self_cc: jax.Array
+    """(Ncc, 2) int capsule-capsule self-collision pairs (exact segment distance)."""
+    self_sb: jax.Array
+    """(Nsb, 2) int (sphere, robot box) self-collision pairs."""
+    self_bb: jax.Array
+    """(Nbb, 2) int robot box-box self-collision pairs."""
+    self_valid: jax.Array
+    """(3,) bool: whether each of the three pair lists (cc, sb, bb): whether each of the three pair lists is real (an empty list holds one dummy)."""
+
+    @property
+    def n_spheres(self) -> int:
+        """Number of robot spheres."""
+        return int(self.sph_radius.shape[0])
+
+
+def make_sphere_kernel(
+    scene,
+    padding: float = 0.005,
+    *,
+    capsule_tolerance: float = 0.001,
+    max_normal_angle: float = math.radians(20.0),
+    object_pose: np.ndarray | None = None,
+) -> SphereModel:
+    """Build the planning kernel's arrays for a scene (host side, once).
+
+    Args:
+        scene: a :class:`mjx_reorient.scene.Scene`; its ``data`` gives the obstacles' poses.
+        padding: safety margin [m] subtracted from every distance, >= 0.
+        capsule_tolerance: largest excess [m] of a capsule's spheres over the capsule, > 0.
+        max_normal_angle: angle step [rad] of the interpolated polytope planes, in (0, pi/2].
+        object_pose: (7,) pose of the object at rest; default: where ``scene.data`` has it.
+
+    Raises:
+        InvalidConfig: bad arguments, or a robot / obstacle geom type the kernel cannot model
+            (robot: capsule, sphere, box; obstacles: box, mesh).
+    """
+    if not (np.isfinite(padding) and padding >= 0):
+        raise InvalidConfig(f"padding must be a finite number >= 0 [m], got {padding}")
+    if not (np.isfinite(capsule_tolerance) and capsule_tolerance > 0):
+        raise InvalidConfig(f"capsule_tolerance must be > 0 [m], got {capsule_tolerance}")
+    if not (0 < max_normal_angle <= math.pi / 2):
+        raise InvalidConfig(f"max_normal_angle must be in (0, pi/2] rad, got {max_normal_angle}")
+    m, d = scene.model, mujoco.MjData(scene.model)
+    d.qpos[:] = scene.data.qpos
+    mujoco.mj_kinematics(m, d)
+    G = mujoco.mjtGeom
+    robot_geoms = [int(g) for g in scene.robot_geoms]
+    object_geoms = [int(g) for g in scene.object_geoms]
+    hand_bodies = {mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, n) for n in HAND_BODIES}
+    pairs = {(int(a), int(b)) for a, b in checked_geom_pairs(m)}
+
+    def checked(a: int, b: int) -> bool:
+        return (min(a, b), max(a, b)) in pairs
+
+    # Robot: spheres and boxes in body frames.
+    sph_geom, sph_body, sph_local, sph_radius = [], [], [], []
+    box_geom, box_body, box_pos, box_rot, box_half = [], [], [], [], []
+    cap_geom, cap_body, cap_local, cap_radius = [], [], [], []
+    for g in robot_geoms:
+        pos, rot = _geom_local(m, g)
+        body = int(m.geom_bodyid[g])
+        t = int(m.geom_type[g])
+        if t in (int(G.mjGEOM_CAPSULE), int(G.mjGEOM_SPHERE)):
+            half = float(m.geom_size[g, 1]) if t == int(G.mjGEOM_CAPSULE) else 0.0
+            z, r = capsule_spheres(float(m.geom_size[g, 0]), half, capsule_tolerance)
+            cap_geom.append(g)
+            cap_body.append(body)
+            cap_local.append([pos - rot[:, 2] * half, pos + rot[:, 2] * half])
+            cap_radius.append(float(m.geom_size[g, 0]))
+            for zi in z:
+                sph_geom.append(g)
+                sph_body.append(body)
+                sph_local.append(pos + rot[:, 2] * zi)
+                sph_radius.append(r)
+        elif t == int(G.mjGEOM_BOX):
+            box_geom.append(g)
+            box_body.append(body)
+            box_pos.append(pos)
+            box_rot.append(rot)
+            box_half.append(m.geom_size[g].copy())
+        else:
+            raise InvalidConfig(
+                f"robot geom {m.geom(g).name!r} has type {G(t).name}; the kernel models "
+                "capsule, sphere and box robot geoms"
+            )
+    if not sph_geom or not box_geom:
+        raise InvalidConfig(
+            "the robot needs at least one capsule/sphere and one box collision geom"
+        )
+
+    # Static obstacles: every other colliding geom that some robot geom is checked against.
+    robot_set, object_set = set(robot_geoms), set(object_geoms)
+    obstacles = sorted(
+        {b for a, b in pairs if a in robot_set and b not in robot_set | object_set}
+        | {a for a, b in pairs if b in robot_set and a not in robot_set | object_set}
+        | {b for a, b in pairs if a in object_set and b not in robot_set}
+        | {a for a, b in pairs if b in object_set and a not in robot_set}
+    )
+    ob_geom, ob_pos, ob_rot, ob_half = [], [], [], []
+    oh_geom, oh_planes, oh_verts = [], [], []
+    for g in obstacles:
+        pos, rot = _geom_frame(m, d, g)
+        t = int(m.geom_type[g])
+        if t == int(G.mjGEOM_BOX):
+            ob_geom.append(g)
+            ob_pos.append(pos)
+            ob_rot.append(rot)
+            ob_half.append(m.geom_size[g].copy())
+        elif t == int(G.mjGEOM_MESH):
+            v = _mesh_vertices(m, g) @ rot.T + pos
+            oh_geom.append(g)
+            oh_planes.append(polytope_planes(v, max_normal_angle))
+            oh_verts.append(v)
+        else:
+            raise InvalidConfig(
+                f"obstacle geom {m.geom(g).name!r} has type {G(t).name}; the kernel models box "
+                "and mesh obstacles"
+            )
+    if not ob_geom:  # stand-in far away, masked off
+        ob_geom, ob_pos, ob_rot, ob_half = [-1], [np.full(3, 10 * FAR)], [np.eye(3)], [np.ones(3)]
+    if not oh_geom:
+        p, v = _far_polytope()
+        oh_geom, oh_planes, oh_verts = [-1], [p], [v]
+    obs_planes, obs_verts = _pad_polytopes(oh_planes, oh_verts)
+
+    # The object's pieces in its own (body) frame.
+    obj_planes, obj_verts = [], []
+    for g in object_geoms:
+        if m.geom_type[g] != int(G.mjGEOM_MESH):
+            raise InvalidConfig(f"object geom {m.geom(g).name!r} is not a mesh")
+        pos, rot = _geom_local(m, g)
+        v = _mesh_vertices(m, g) @ rot.T + pos
+        obj_planes.append(polytope_planes(v, max_normal_angle))
+        obj_verts.append(v)
+    obj_valid = [True] * len(obj_planes)
+    if not obj_planes:
+        p, v = _far_polytope()
+        obj_planes, obj_verts, obj_valid = [p], [v], [False]
+    obj_P, obj_V = _pad_polytopes(obj_planes, obj_verts)
+    if object_pose is None:
+        body = scene.object_body
+        object_T = np.eye(4)
+        object_T[:3, :3] = d.xmat[body].reshape(3, 3)
+        object_T[:3, 3] = d.xpos[body]
+    else:
+        object_T = pose_to_matrix(check_pose(object_pose, "object_pose"))
+
+    def mask(rows: Sequence[int], cols: Sequence[int]) -> np.ndarray:
+        return np.array([[c >= 0 and checked(r, c) for c in cols] for r in rows], dtype=bool)
+
+    def any_obj(rows: Sequence[int]) -> np.ndarray:
+        return np.array([any(checked(r, o) for o in object_geoms) for r in rows], dtype=bool)
+
+    m_sph_obj, m_box_obj = any_obj(sph_geom), any_obj(box_geom)
+    not_hand_s = np.array([m.geom_bodyid[g] not in hand_bodies for g in sph_geom])
+    not_hand_b = np.array([m.geom_bodyid[g] not in hand_bodies for g in box_geom])
+    m_held_box = any_obj(ob_geom) & (np.asarray(ob_geom) >= 0)
+    m_held_poly = any_obj(oh_geom) & (np.asarray(oh_geom) >= 0)
+
+    # Self-collision: element pairs of the robot geom pairs MuJoCo checks.
+    sph_of = {g: [i for i, sg in enumerate(sph_geom) if sg == g] for g in robot_geoms}
+    cap_of = {g: [i for i, cg in enumerate(cap_geom) if cg == g] for g in robot_geoms}
+    box_of = {g: [i for i, bg in enumerate(box_geom) if bg == g] for g in robot_geoms}
+    cc, sb, bb = [], [], []
+    for a, b in sorted(pairs):
+        if a not in robot_set or b not in robot_set:
+            continue
+        cc += [(i, j) for i in cap_of[a] for j in cap_of[b]]
+        sb += [(i, j) for i in sph_of[a] for j in box_of[b]]
+        sb += [(i, j) for i in sph_of[b] for j in box_of[a]]
+        bb += [(i, j) for i in box_of[a] for j in box_of[b]]
+    self_valid = np.array([bool(cc), bool(sb), bool(bb)])
+    cc, sb, bb = cc or [(0, 0)], sb or [(0, 0)], bb or [(0, 0)]
+
+    mx = scene.mjx_model
+    tcp = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SITE, robot.TCP_SITE)
+    if tcp < 0:
+        raise InvalidConfig(f"site {robot.TCP_SITE!r} not found in the scene model")
+    f32 = jnp.float32
+    return SphereModel(
+        mjx_model=mx,
+        data0=mjx.make_data(mx),
+        qpos0=jnp.asarray(d.qpos, f32),
+        arm_qpos=jnp.asarray(scene.arm_qpos, jnp.int32),
+        finger_qpos=jnp.asarray(scene.finger_qpos, jnp.int32),
+        tcp_site=jnp.asarray(tcp, jnp.int32),
+        padding=jnp.asarray(padding, f32),
+        sph_body=jnp.asarray(sph_body, jnp.int32),
+        sph_local=jnp.asarray(np.array(sph_local), f32),
+        sph_radius=jnp.asarray(sph_radius, f32),
+        box_body=jnp.asarray(box_body, jnp.int32),
+        box_local_pos=jnp.asarray(np.array(box_pos), f32),
+        box_local_rot=jnp.asarray(np.array(box_rot), f32),
+        box_half=jnp.asarray(np.array(box_half), f32),
+        obs_box_pos=jnp.asarray(np.array(ob_pos), f32),
+        obs_box_rot=jnp.asarray(np.array(ob_rot), f32),
+        obs_box_half=jnp.asarray(np.array(ob_half), f32),
+        obs_box_is_table=jnp.asarray(np.asarray(ob_geom) == scene.table_geom),
+        obs_planes=jnp.asarray(obs_planes, f32),
+        obs_verts=jnp.asarray(obs_verts, f32),
+        obj_planes=jnp.asarray(obj_P, f32),
+        obj_verts=jnp.asarray(obj_V, f32),
+        obj_valid=jnp.asarray(obj_valid),
+        object_T=jnp.asarray(object_T, f32),
+        m_sph_box=jnp.asarray(mask(sph_geom, ob_geom)),
+        m_sph_poly=jnp.asarray(mask(sph_geom, oh_geom)),
+        m_box_box=jnp.asarray(mask(box_geom, ob_geom)),
+        m_box_poly=jnp.asarray(mask(box_geom, oh_geom)),
+        m_sph_obj=jnp.asarray(m_sph_obj),
+        m_box_obj=jnp.asarray(m_box_obj),
+        m_sph_held=jnp.asarray(m_sph_obj & not_hand_s),
+        m_box_held=jnp.asarray(m_box_obj & not_hand_b),
+        m_held_box=jnp.asarray(m_held_box),
+        m_held_poly=jnp.asarray(m_held_poly),
+        cap_body=jnp.asarray(cap_body, jnp.int32),
+        cap_local=jnp.asarray(np.array(cap_local), f32),
+        cap_radius=jnp.asarray(cap_radius, f32),
+        self_cc=jnp.asarray(cc, jnp.int32),
+        self_sb=jnp.asarray(sb, jnp.int32),
+        self_bb=jnp.asarray(bb, jnp.int32),
+        self_valid=jnp.asarray(self_valid),
+    )
+
+
+def set_object_pose(params: SphereModel, pose) -> SphereModel:
+    """The same kernel with the object at rest at ``pose`` (7,) (pure; jittable)."""
+    pose = jnp.asarray(pose, jnp.float32)
+    w, x, y, z = pose[3], pose[4], pose[5], pose[6]
+    n = jnp.sqrt(w * w + x * x + y * y + z * z)
+    w, x, y, z = w / n, x / n, y / n, z / n
+    rot = jnp.array(
+        [
+            [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
+            [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
+            [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)],
+        ]
+    )
+    T = jnp.eye(4, dtype=jnp.float32).at[:3, :3].set(rot).at[:3, 3].set(pose[:3])
+    return params.replace(object_T=T)
+
+
+# ---------------------------------------------------------------------------------------------
+# Distance primitives (one query; shapes broadcast). All return lower bounds of the distance [m].
+
+
+def _dot(a: jax.Array, b: jax.Array) -> jax.Array:
+    """Dot product over the last axis of size 3, written out so XLA fuses it into reductions."""
+    return a[..., 0] * b[..., 0] + a[..., 1] * b[..., 1] + a[..., 2] * b[..., 2]
+
+
+def _sdf_box(p: jax.Array, pos: jax.Array, rot: jax.Array, half: jax.Array) -> jax.Array:
+    """Exact signed distance of points ``p`` (..., 3) to boxes (..., 3), (..., 3, 3), (..., 3)."""
+    rel = p - pos
+    local = jnp.stack([_dot(rel, rot[..., :, i]) for i in range(3)], axis=-1)
+    q = jnp.abs(local) - half
+    outside = jnp.sqrt(jnp.sum(jnp.maximum(q, 0.0) ** 2, axis=-1) + 1e-20)
+    outside = jnp.where(jnp.all(q <= 0.0, axis=-1), 0.0, outside)
+    inside = jnp.minimum(jnp.max(q, axis=-1), 0.0)
+    return outside + inside
+
+
+def _sdf_planes(p: jax.Array, planes: jax.Array) -> jax.Array:
+    """Lower bound of the signed distance of points ``p`` (..., 3) to polytopes (..., P, 4)."""
+    return jnp.max(_dot(p[..., None, :], planes[..., :3]) - planes[..., 3], axis=-1)
+
+
+def _box_radius(axes: jax.Array, rot: jax.Array, half: jax.Array) -> jax.Array:
+    """Half width of boxes (rot (..., 3, 3), half (..., 3)) along unit ``axes`` (..., A, 3)."""
+    return sum(half[..., None, i] * jnp.abs(_dot(axes, rot[..., None, :, i])) for i in range(3))
+
+
+def _sat_box_box(pa, ra, ha, pb, rb, hb) -> jax.Array:
+    """Largest separation of two boxes over the 15 axes of the separating-axis test.
+
+    Exact for overlap (negative: the smallest penetration depth), a lower bound of the distance.
+    """
+    ra, rb = jnp.broadcast_arrays(ra, rb)
+    axes = [ra[..., :, i] for i in range(3)] + [rb[..., :, j] for j in range(3)]
+    axes += [jnp.cross(ra[..., :, i], rb[..., :, j]) for i in range(3) for j in range(3)]
+    ax = jnp.stack(axes, axis=-2)  # (..., 15, 3)
+    norm = jnp.sqrt(_dot(ax, ax))
+    ok = norm > 1e-6
+    ax = ax / jnp.where(ok, norm, 1.0)[..., None]
+    gap = (
+        jnp.abs(_dot(ax, (pb - pa)[..., None, :]))
+        - _box_radius(ax, ra, ha)
+        - _box_radius(ax, rb, hb)
+    )
+    return jnp.max(jnp.where(ok, gap, -FAR), axis=-1)
+
+
+def _sat_box_poly(pos, rot, half, planes, verts) -> jax.Array:
+    """Separation lower bound of boxes vs polytopes (planes (..., P, 4), verts (..., V, 3)).
+
+    Axes: the polytope's plane normals and the box's three axes (no edge-edge axes).
+    """
+    n = planes[..., :3]
+    gap_p = _dot(n, pos[..., None, :]) - _box_radius(n, rot, half) - planes[..., 3]
+    gap_p = jnp.max(gap_p, axis=-1)
+    gaps = [gap_p]
+    for i in range(3):
+        a = rot[..., :, i]
+        proj = _dot(verts, a[..., None, :])  # (..., V)
+        c = _dot(pos, a)
+        gaps.append(
+            jnp.maximum(
+                jnp.min(proj, -1) - (c + half[..., i]), (c - half[..., i]) - jnp.max(proj, -1)
+            )
+        )
+    return jnp.max(jnp.stack(gaps, axis=-1), axis=-1)
+
+
+def _sat_poly_poly(pa, va, pb, vb) -> jax.Array:
+    """Separation lower bound of two polytopes over both sets of plane normals."""
+    gap_a = jnp.min(_dot(vb[..., None, :, :], pa[..., :, None, :3]), -1)
+    gap_a = jnp.max(gap_a - pa[..., 3], axis=-1)
+    gap_b = jnp.min(_dot(va[..., None, :, :], pb[..., :, None, :3]), -1)
+    gap_b = jnp.max(gap_b - pb[..., 3], axis=-1)
+    return jnp.maximum(gap_a, gap_b)
+
+
+def _segment_distance(p1, q1, p2, q2) -> jax.Array:
+    """Exact distance between segments ``p1 q1`` and ``p2 q2`` (..., 3) [m].
+
+    Minimizes over the clamped segment parameters in closed form (the classic two-step clamp:
+    the lines' closest parameters, clamped, then the other parameter re-solved and clamped).
+    """
+    d1, d2, w = q1 - p1, q2 - p2, p1 - p2
+    a, e = _dot(d1, d1), _dot(d2, d2)
+    b, c, f = _dot(d1, d2), _dot(d1, w), _dot(d2, w)
+    a_s, e_s = jnp.maximum(a, 1e-12), jnp.maximum(e, 1e-12)
+    denom = a * e - b * b
+    s = jnp.where(
+        denom > 1e-12 * a_s * e_s,
+        jnp.clip((b * f - c * e) / jnp.maximum(denom, 1e-30), 0.0, 1.0),
+        0.0,
+    )
+    t = (b * s + f) / e_s
+    t_c = jnp.clip(t, 0.0, 1.0)
+    s = jnp.where(t != t_c, jnp.clip((b * t_c - c) / a_s, 0.0, 1.0), s)
+    diff = (p1 + d1 * s[..., None]) - (p2 + d2 * t_c[..., None])
+    return jnp.sqrt(_dot(diff, diff) + 1e-20)
+
+
+def _move_planes(planes: jax.Array, T: jax.Array) -> jax.Array:
+    """Planes (..., P, 4) given in a frame moved by the rigid transform T (4, 4) to the world."""
+    n = jnp.einsum("ij,...pj->...pi", T[:3, :3], planes[..., :3])
+    return jnp.concatenate([n, (planes[..., 3] + _dot(n, T[:3, 3]))[..., None]], axis=-1)
+
+
+def _move_points(p: jax.Array, T: jax.Array) -> jax.Array:
+    return jnp.einsum("ij,...j->...i", T[:3, :3], p) + T[:3, 3]
+
+
+def _masked_min(values: jax.Array, mask: jax.Array) -> jax.Array:
+    return jnp.min(jnp.where(mask, values, FAR))
+
+
+# ---------------------------------------------------------------------------------------------
+# The kernel
+
+
+def check_config(
+    params: SphereModel,
+    q: jax.Array,
+    finger: jax.Array | float = robot.FINGER_MAX,
+    attach_T: jax.Array | None = None,
+    allow_table: jax.Array | bool = False,
+) -> tuple[jax.Array, jax.Array]:
+    """Collision test of one arm configuration (pure; jit and vmap it from outside).
+
+    Args:
+        params: the kernel's arrays (:func:`make_sphere_kernel`).
+        q: (7,) arm joint angles [rad].
+        finger: opening of each finger [m] (both finger joints), in [0, 0.04].
+        attach_T: None (hand empty, the object rests at ``params.object_T``), or (4, 4) pose of the
+            carried object in the tcp frame: the object then moves with the tcp and is tested
+            against the table, clutter and the arm links (not the hand or fingers).
+        allow_table: with a carried object, skip object-table tests (lifting, setting down).
+
+    Returns:
+        ``(collides, signed_distance)``: bool and float32 scalars; ``signed_distance`` [m] is a
+        lower bound of the smallest distance over the checked pairs minus ``params.padding``
+        (negative: penetration or within the padding), capped at :data:`FAR`;
+        ``collides = signed_distance < 0``.
+    """
+    p = params
+    qpos = p.qpos0.at[p.arm_qpos].set(jnp.asarray(q, jnp.float32))
+    qpos = qpos.at[p.finger_qpos].set(jnp.asarray(finger, jnp.float32))
+    d = mjx.kinematics(p.mjx_model, p.data0.replace(qpos=qpos))
+    xpos, xmat = d.xpos, d.xmat
+
+    # World spheres (S, 3) and robot boxes (K, 3), (K, 3, 3).
+    c = xpos[p.sph_body] + jnp.einsum("sij,sj->si", xmat[p.sph_body], p.sph_local)
+    r = p.sph_radius
+    bpos = xpos[p.box_body] + jnp.einsum("kij,kj->ki", xmat[p.box_body], p.box_local_pos)
+    brot = jnp.einsum("kij,kjl->kil", xmat[p.box_body], p.box_local_rot)
+    bhalf = p.box_half
+
+    dists = []
+    # Robot vs static obstacles.
+    d_sb = _sdf_box(c[:, None], p.obs_box_pos[None], p.obs_box_rot[None], p.obs_box_half[None])
+    dists.append(_masked_min(d_sb - r[:, None], p.m_sph_box))
+    d_sp = _sdf_planes(c[:, None], p.obs_planes[None])
+    dists.append(_masked_min(d_sp - r[:, None], p.m_sph_poly))
+    d_bb = _sat_box_box(
+        bpos[:, None], brot[:, None], bhalf[:, None],
+        p.obs_box_pos[None], p.obs_box_rot[None], p.obs_box_half[None],
+    )  # fmt: skip
+    dists.append(_masked_min(d_bb, p.m_box_box))
+    d_bp = _sat_box_poly(
+        bpos[:, None], brot[:, None], bhalf[:, None], p.obs_planes[None], p.obs_verts[None]
+    )
+    dists.append(_masked_min(d_bp, p.m_box_poly))
+
+    # Self-collision.
+    ends = xpos[p.cap_body, None] + jnp.einsum("cij,cej->cei", xmat[p.cap_body], p.cap_local)
+    i, j = p.self_cc[:, 0], p.self_cc[:, 1]
+    seg = _segment_distance(ends[i, 0], ends[i, 1], ends[j, 0], ends[j, 1])
+    d_ss = seg - p.cap_radius[i] - p.cap_radius[j]
+    dists.append(jnp.where(p.self_valid[0], jnp.min(d_ss), FAR))
+    i, k = p.self_sb[:, 0], p.self_sb[:, 1]
+    d_sbx = _sdf_box(c[i], bpos[k], brot[k], bhalf[k]) - r[i]
+    dists.append(jnp.where(p.self_valid[1], jnp.min(d_sbx), FAR))
+    k1, k2 = p.self_bb[:, 0], p.self_bb[:, 1]
+    d_bbx = _sat_box_box(bpos[k1], brot[k1], bhalf[k1], bpos[k2], brot[k2], bhalf[k2])
+    dists.append(jnp.where(p.self_valid[2], jnp.min(d_bbx), FAR))
+
+    # The object: at rest (an obstacle) or carried by the tcp.
+    if attach_T is None:
+        T = p.object_T
+        m_sph, m_box = p.m_sph_obj, p.m_box_obj
+    else:
+        tcp = jnp.eye(4, dtype=jnp.float32)
+        tcp = tcp.at[:3, :3].set(d.site_xmat[p.tcp_site].reshape(3, 3))
+        tcp = tcp.at[:3, 3].set(d.site_xpos[p.tcp_site])
+        T = tcp @ jnp.asarray(attach_T, jnp.float32)
+        m_sph, m_box = p.m_sph_held, p.m_box_held
+    op = _move_planes(p.obj_planes, T)  # (H, Pq, 4)
+    ov = _move_points(p.obj_verts, T)  # (H, Vq, 3)
+    d_so = _sdf_planes(c[:, None], op[None]) - r[:, None]  # (S, H)
+    dists.append(_masked_min(d_so, m_sph[:, None] & p.obj_valid[None]))
+    d_bo = _sat_box_poly(bpos[:, None], brot[:, None], bhalf[:, None], op[None], ov[None])
+    dists.append(_masked_min(d_bo, m_box[:, None] & p.obj_valid[None]))
+    if attach_T is not None:
+        d_ob = _sat_box_poly(
+            p.obs_box_pos[None], p.obs_box_rot[None], p.obs_box_half[None], op[:, None], ov[:, None]
+        )  # (H, Ob)
+        m_ob = p.m_held_box & ~(jnp.asarray(allow_table) & p.obs_box_is_table)
+        dists.append(_masked_min(d_ob, m_ob[None] & p.obj_valid[:, None]))
+        d_op = _sat_poly_poly(op[:, None], ov[:, None], p.obs_planes[None], p.obs_verts[None])
+        dists.append(_masked_min(d_op, p.m_held_poly[None] & p.obj_valid[:, None]))
+
+    sd = jnp.minimum(jnp.min(jnp.stack(dists)), FAR) - p.padding
+    return sd < 0.0, sd
+
+
+class BatchChecker:
+    """Impure shell: checks (B, 7) configurations in fixed-size batches (compiled once per mode).
+
+    Args:
+        params: the kernel's arrays.
+        batch_size: configurations per compiled call; shorter inputs are padded, longer ones
+            split, so the function is traced once per (attached or not) mode.
+
+    Attributes:
+        trace_count: how many times the batched function has been traced (tests watch it).
+    """
+
+    def __init__(self, params: SphereModel, batch_size: int = 4096):
+        if int(batch_size) < 1:
+            raise InvalidConfig(f"batch_size must be >= 1, got {batch_size}")
+        self.params = params
+        self.batch_size = int(batch_size)
+        self.trace_count = 0
+
+        def free_fn(params, Q, finger, allow_table):
+            self.trace_count += 1
+            f = lambda q: check_config(params, q, finger, None, allow_table)  # noqa: E731
+            return jax.vmap(f)(Q)
+
+        def held_fn(params, Q, finger, attach_T, allow_table):
+            self.trace_count += 1
+            f = lambda q: check_config(params, q, finger, attach_T, allow_table)  # noqa: E731
+            return jax.vmap(f)(Q)
+
+        self._free = jax.jit(free_fn)
+        self._held = jax.jit(held_fn)
+
+    def distances(
+        self,
+        Q: np.ndarray,
+        finger: float = robot.FINGER_MAX,
+        attach_T: np.ndarray | None = None,
+        allow_table: bool = False,
+    ) -> np.ndarray:
+        """Signed-distance lower bounds minus padding, shape (B,), [m] (see :func:`check_config`).
+
+        Raises:
+            InvalidConfig: if ``Q`` is not (B, 7) finite values or ``attach_T`` not (4, 4).
+        """
+        Q = np.asarray(Q, dtype=np.float32)
+        if Q.ndim != 2 or Q.shape[1] != 7:
+            raise InvalidConfig(f"Q: expected shape (B, 7), got {Q.shape}")
+        if not np.all(np.isfinite(Q)):
+            raise InvalidConfig("Q: contains NaN or infinite values")
+        if attach_T is not None:
+            attach_T = np.asarray(attach_T, dtype=np.float32)
+            if attach_T.shape != (4, 4) or not np.all(np.isfinite(attach_T)):
+                raise InvalidConfig(
+                    f"attach_T: expected a finite (4, 4) transform, got shape {attach_T.shape}"
+                )
+        n, bs = len(Q), self.batch_size
+        out = np.empty(n, dtype=np.float32)
+        finger = np.float32(finger)
+        allow = np.bool_(allow_table)
+        for start in range(0, n, bs):
+            chunk = Q[start : start + bs]
+            m = len(chunk)
+            if m < bs:
+                chunk = np.concatenate([chunk, np.repeat(chunk[-1:], bs - m, axis=0)])
+            if attach_T is None:
+                _, sd = self._free(self.params, chunk, finger, allow)
+            else:
+                _, sd = self._held(self.params, chunk, finger, attach_T, allow)
+            out[start : start + m] = np.asarray(sd)[:m]
+        return out
+
+    def check(
+        self,
+        Q: np.ndarray,
+        finger: float = robot.FINGER_MAX,
+        attach_T: np.ndarray | None = None,
+        allow_table: bool = False,
+    ) -> np.ndarray:
+        """Whether each configuration collides, shape (B,) bool (see :meth:`distances`)."""
+        return self.distances(Q, finger, attach_T, allow_table) < 0.0
+
+
+# ---------------------------------------------------------------------------------------------
+# Second backend: MJX's own contact pipeline (measured, not used for planning)
+
+
+@struct.dataclass
+class ContactModel:
+    """Arrays of the MJX-contact backend (:func:`make_contact_model`)."""
+
+    mjx_model: mjx.Model
+    """The scene on MJX with obstacle-obstacle pairs switched off."""
+    data0: mjx.Data
+    """Template data."""
+    qpos0: jax.Array
+    """(nq,) qpos of the scene."""
+    arm_qpos: jax.Array
+    """(7,) int qpos addresses of the arm joints."""
+    finger_qpos: jax.Array
+    """(2,) int qpos addresses of the finger joints."""
+
+
+def _robot_only_model(scene) -> mujoco.MjModel:
+    """A copy of the scene's model in which only pairs involving a robot geom collide."""
+    m = copy.copy(scene.model)
+    robot_set = set(int(g) for g in scene.robot_geoms)
+    robot_bits = int(np.bitwise_or.reduce(m.geom_contype[list(robot_set)]))
+    for g in range(m.ngeom):
+        if g in robot_set or (m.geom_contype[g] == 0 and m.geom_conaffinity[g] == 0):
+            continue
+        m.geom_contype[g] = 0
+        m.geom_conaffinity[g] = robot_bits
+    return m
+
+
+def make_contact_model(scene) -> ContactModel:
+    """The MJX-contact backend's arrays: the scene with only robot-involving pairs colliding."""
+    m = _robot_only_model(scene)
+    mx = mjx.put_model(m)
+    return ContactModel(
+        mjx_model=mx,
+        data0=mjx.make_data(mx),
+        qpos0=jnp.asarray(scene.data.qpos, jnp.float32),
+        arm_qpos=jnp.asarray(scene.arm_qpos, jnp.int32),
+        finger_qpos=jnp.asarray(scene.finger_qpos, jnp.int32),
+    )
+
+
+def mjx_contact_check(
+    cm: ContactModel, q: jax.Array, finger: jax.Array | float = robot.FINGER_MAX
+) -> tuple[jax.Array, jax.Array]:
+    """MJX's ``kinematics`` + ``collision`` for one configuration (pure; jit and vmap it).
+
+    Args:
+        cm: the backend's arrays (:func:`make_contact_model`).
+        q: (7,) arm joint angles [rad].
+        finger: opening of each finger [m].
+
+    Returns:
+        ``(collides, min_dist)``: whether some contact has negative distance, and the smallest
+        contact distance [m] (capped at :data:`FAR`; MJX reports distances of non-touching pairs
+        only within their margin).
+    """
+    qpos = cm.qpos0.at[cm.arm_qpos].set(jnp.asarray(q, jnp.float32))
+    qpos = qpos.at[cm.finger_qpos].set(jnp.asarray(finger, jnp.float32))
+    d = mjx.kinematics(cm.mjx_model, cm.data0.replace(qpos=qpos))
+    d = mjx.collision(cm.mjx_model, d)
+    dist = d._impl.contact.dist
+    md = jnp.minimum(jnp.min(dist, initial=FAR), FAR)
+    return md < 0.0, md
+
+
+# ---------------------------------------------------------------------------------------------
+# MuJoCo C reference
+
+
+class ReferenceChecker:
+    """MuJoCo C ground truth of :func:`check_config`'s query (``mj_kinematics`` + ``mj_collision``).
+
+    Uses the scene's own model; the object at rest is where ``scene.data`` has it (or
+    ``object_pose``). Only contacts the kernel models count: those involving a robot geom, and,
+    with a carried object, the object's contacts except with the hand and fingers (and the table
+    when ``allow_table``).
+    """
+
+    def __init__(self, scene, object_pose: np.ndarray | None = None):
+        self.model = scene.model
+        self.data = mujoco.MjData(self.model)
+        self.qpos0 = scene.data.qpos.copy()
+        if object_pose is not None:
+            a = scene.object_qpos
+            self.qpos0[a : a + 7] = check_pose(object_pose, "object_pose")
+        self.arm_qpos, self.finger_qpos = scene.arm_qpos, scene.finger_qpos
+        self.object_qpos = scene.object_qpos
+        m = self.model
+        self.is_robot = np.zeros(m.ngeom, dtype=bool)
+        self.is_robot[scene.robot_geoms] = True
+        self.is_object = np.zeros(m.ngeom, dtype=bool)
+        self.is_object[scene.object_geoms] = True
+        hand = [mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, n) for n in HAND_BODIES]
+        self.is_hand = np.isin(m.geom_bodyid, hand) & self.is_robot
+        self.is_table = np.arange(m.ngeom) == scene.table_geom
+        self.tcp = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SITE, robot.TCP_SITE)
+
+    def min_distance(
+        self,
+        q: np.ndarray,
+        finger: float = robot.FINGER_MAX,
+        attach_T: np.ndarray | None = None,
+        allow_table: bool = False,
+    ) -> float:
+        """Smallest distance [m] of the relevant contacts (``inf`` if there is none)."""
+        m, d = self.model, self.data
+        d.qpos[:] = self.qpos0
+        d.qpos[self.arm_qpos] = q
+        d.qpos[self.finger_qpos] = finger
+        if attach_T is not None:
+            mujoco.mj_kinematics(m, d)
+            tcp = np.eye(4)
+            tcp[:3, :3] = d.site_xmat[self.tcp].reshape(3, 3)
+            tcp[:3, 3] = d.site_xpos[self.tcp]
+            T = tcp @ np.asarray(attach_T, dtype=float)
+            quat = np.zeros(4)
+            mujoco.mju_mat2Quat(quat, T[:3, :3].reshape(-1))
+            a = self.object_qpos
+            d.qpos[a : a + 3] = T[:3, 3]
+            d.qpos[a + 3 : a + 7] = quat
+        mujoco.mj_kinematics(m, d)
+        mujoco.mj_collision(m, d)
+        if d.ncon == 0:
+            return math.inf
+        geom = d.contact.geom[: d.ncon]
+        dist = d.contact.dist[: d.ncon]
+        g1, g2 = geom[:, 0], geom[:, 1]
+        rob1, rob2 = self.is_robot[g1], self.is_robot[g2]
+        obj1, obj2 = self.is_object[g1], self.is_object[g2]
+        if attach_T is None:
+            relevant = rob1 | rob2
+        else:
+            hand = self.is_hand[g1] | self.is_hand[g2]
+            table = self.is_table[g1] | self.is_table[g2]
+            with_obj = obj1 | obj2
+            relevant = ((rob1 | rob2) & ~with_obj) | (with_obj & ~hand & ~(table & allow_table))
+        if not np.any(relevant):
+            return math.inf
+        return float(dist[relevant].min())
+
+    def min_distances(
+        self,
+        Q: np.ndarray,
+        finger: float = robot.FINGER_MAX,
+        attach_T: np.ndarray | None = None,
+        allow_table: bool = False,
+    ) -> np.ndarray:
+        """:meth:`min_distance` of each row of ``Q`` (B, 7), shape (B,), [m]."""
+        return np.array([self.min_distance(q, finger, attach_T, allow_table) for q in Q])
