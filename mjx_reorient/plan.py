@@ -32,6 +32,7 @@ from __future__ import annotations
 
 import json
 import math
+import numbers
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -125,7 +126,7 @@ def _short(value) -> str:
 def _number(value, what: str, optional: bool = False) -> float | None:
     if value is None and optional:
         return None
-    if isinstance(value, bool) or not isinstance(value, (int, float)):
+    if isinstance(value, (bool, np.bool_)) or not isinstance(value, numbers.Real):
         raise _fail(f"{what}: expected a number, got {_short(value)}")
     if not math.isfinite(value):
         raise _fail(f"{what}: must be finite, got {value}")
