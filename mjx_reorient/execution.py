@@ -21,7 +21,6 @@ import numpy as np
 
 from mjx_reorient import robot
 from mjx_reorient.errors import InvalidConfig
-from mjx_reorient.geometry import invert
 from mjx_reorient.plan import Plan, Step, pose_error
 from mjx_reorient.problem import Problem
 
@@ -313,6 +312,7 @@ class _Runner:
         self.is_obstacle[self.scene.table_geom] = True
         self.is_obstacle[self.scene.clutter_geoms] = True
         self.oq = self.scene.object_qpos
+        self.obj_body = self.scene.object_body
 
         d.qpos[:] = self.scene.data.qpos
         d.ctrl[self.arm_act] = d.qpos[self.scene.arm_qpos]
@@ -329,11 +329,12 @@ class _Runner:
 
     # -- monitors -----------------------------------------------------------------------------
 
-    def tcp_T(self) -> np.ndarray:
-        t = np.eye(4)
-        t[:3, :3] = self.data.site_xmat[self.tcp].reshape(3, 3)
-        t[:3, 3] = self.data.site_xpos[self.tcp]
-        return t
+    def object_in_tcp(self) -> np.ndarray:
+        """Position (3,) of the object's origin in the tcp frame, in [m] (from the last kinematics
+        pass, so tcp and object are of the same instant)."""
+        d = self.data
+        r = d.site_xmat[self.tcp].reshape(3, 3)
+        return r.T @ (d.xpos[self.obj_body] - d.site_xpos[self.tcp])
 
     def object_pose(self) -> np.ndarray:
         return self.data.qpos[self.oq : self.oq + 7].copy()
@@ -356,8 +357,7 @@ class _Runner:
                 self.hit_geoms = (m.geom(a).name or f"geom {a}", m.geom(b).name or f"geom {b}")
         if self.drop_time is None:
             if self.grasp_rel is not None:
-                rel = invert(self.tcp_T()) @ np.append(d.qpos[self.oq : self.oq + 3], 1.0)
-                if np.linalg.norm(rel[:3] - self.grasp_rel) > self.cfg.slip_tol:
+                if np.linalg.norm(self.object_in_tcp() - self.grasp_rel) > self.cfg.slip_tol:
                     self.drop_time = float(d.time)
             elif (
                 self.release_z is not None
@@ -411,8 +411,7 @@ class _Runner:
             if still >= need:
                 break
             self.step()
-        rel = invert(self.tcp_T()) @ np.append(d.qpos[self.oq : self.oq + 3], 1.0)
-        self.grasp_rel = rel[:3]
+        self.grasp_rel = self.object_in_tcp()
         self.release_z = None
 
     def release(self, width: float | None) -> None:

@@ -639,7 +639,10 @@ class _Checker:
             mujoco.mj_kinematics(self.model, d)
             obj_T = self.tcp_T() @ grasp_T
         a = self.scene.object_qpos
-        d.qpos[a : a + 7] = matrix_to_pose(obj_T)
+        d.qpos[a : a + 3] = obj_T[:3, 3]
+        quat = np.empty(4)
+        mujoco.mju_mat2Quat(quat, np.ascontiguousarray(obj_T[:3, :3]).reshape(-1))
+        d.qpos[a + 3 : a + 7] = quat
         mujoco.mj_kinematics(self.model, d)
         return obj_T
 
@@ -684,12 +687,13 @@ class _Checker:
         m, d = self.model, self.data
         mujoco.mj_collision(m, d)
         out = []
-        for i in range(d.ncon):
-            c = d.contact[i]
-            depth = -float(c.dist)
-            if depth <= self.cfg.contact_tol:
-                continue
-            g1, g2 = int(c.geom[0]), int(c.geom[1])
+        if d.ncon == 0:
+            return out
+        deep = np.nonzero(-d.contact.dist[: d.ncon] > self.cfg.contact_tol)[0]
+        geoms = d.contact.geom[: d.ncon]
+        for i in deep:
+            depth = -float(d.contact.dist[i])
+            g1, g2 = int(geoms[i, 0]), int(geoms[i, 1])
             ca, cb = int(self.cat[g1]), int(self.cat[g2])
             if _NONE in (ca, cb):
                 continue
