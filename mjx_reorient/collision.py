@@ -19,9 +19,10 @@ Which pairs count:
   ``table_tolerance``, for the lift-off and set-down moments.
 
 Padding: robot geoms and the held object get ``geom_margin = padding``, so MuJoCo reports every
-pair closer than ``padding`` [m] and such a configuration is invalid. Motions checked at a coarse
-joint-space step then also pass a dense check (:meth:`CollisionChecker.check_path`), because the
-geometry between two checked configurations moves less than the padding.
+pair closer than ``padding`` [m] and the planner treats such a configuration as invalid. The
+ground truth is the true geometry: :meth:`CollisionChecker.check_path` (dense, 0.01 rad) and any
+check with ``exact=True`` count only real penetration. The padding is the slack that lets motions
+checked at a coarse joint-space step pass that dense check.
 
 Bits: robot ``1/1``; table, clutter and any other colliding scene geom ``2/1``; the active object
 ``4/1`` when free (robot only), ``4/3`` when held (robot and environment); inactive copies ``0/0``.
@@ -444,34 +445,44 @@ class CollisionChecker:
         """Whether (7,) ``q`` lies within the Panda's joint limits."""
         return bool(np.all(q >= self.lower - _LIMIT_TOL) and np.all(q <= self.upper + _LIMIT_TOL))
 
-    def _collides(self) -> bool:
+    def _collides(self, exact: bool = False) -> bool:
         """Run collision on ``self.data`` (kinematics done) and decide from its contacts."""
         d = self.data
         mujoco.mj_collision(self.model, d)
         if d.ncon == 0:
             return False
-        if not (self.holding and self.allow_table_contact):
+        if not exact and not (self.holding and self.allow_table_contact):
             return True
-        return not self._only_tolerated(d)
+        return not self._only_tolerated(d, exact)
 
-    def _only_tolerated(self, d: mujoco.MjData) -> bool:
+    def _only_tolerated(self, d: mujoco.MjData, exact: bool) -> bool:
+        """Whether every reported contact is tolerated (padding only, or resting on the table)."""
         con = d.contact
-        g = con.geom
-        table_pair = ((g[:, 0] == self.table_geom) & self._is_held[g[:, 1]]) | (
-            (g[:, 1] == self.table_geom) & self._is_held[g[:, 0]]
-        )
-        return bool(np.all(table_pair & (con.dist >= -self.table_tolerance)))
+        dist = con.dist
+        ok = dist >= 0.0 if exact else np.zeros(len(dist), dtype=bool)
+        if self.holding and self.allow_table_contact:
+            g = con.geom
+            table_pair = ((g[:, 0] == self.table_geom) & self._is_held[g[:, 1]]) | (
+                (g[:, 1] == self.table_geom) & self._is_held[g[:, 0]]
+            )
+            ok = ok | (table_pair & (dist >= -self.table_tolerance))
+        return bool(np.all(ok))
 
-    def _raw_valid(self, q: np.ndarray) -> bool:
+    def _raw_valid(self, q: np.ndarray, exact: bool = False) -> bool:
         """Validity of an in-limits (7,) q, without argument checks (the hot path)."""
         d = self.data
         d.qpos[self.arm_qpos] = q
         mujoco.mj_kinematics(self.model, d)
         self.stats.n_checks += 1
-        return not self._collides()
+        return not self._collides(exact)
 
-    def is_valid(self, q: np.ndarray) -> bool:
+    def is_valid(self, q: np.ndarray, exact: bool = False) -> bool:
         """Whether arm configuration ``q`` (7,) [rad] is within limits and collision-free.
+
+        Args:
+            q: (7,) arm configuration in [rad].
+            exact: count only real penetration (signed distance < 0) instead of every pair
+                closer than the padding.
 
         Raises:
             InvalidConfig: if ``q`` is not 7 finite numbers.
@@ -479,13 +490,14 @@ class CollisionChecker:
         q = self._check_q(q)
         if not self.in_limits(q):
             return False
-        return self._raw_valid(q)
+        return self._raw_valid(q, exact)
 
-    def is_valid_batch(self, qs: np.ndarray) -> np.ndarray:
+    def is_valid_batch(self, qs: np.ndarray, exact: bool = False) -> np.ndarray:
         """Validity of many configurations.
 
         Args:
             qs: (B, 7) arm configurations in [rad].
+            exact: count only real penetration, ignoring the padding (see :meth:`is_valid`).
 
         Returns:
             (B,) bool, True where the configuration is within limits and collision-free.
@@ -504,9 +516,9 @@ class CollisionChecker:
         if len(idx) == 0:
             return ok
         if self.use_batch and len(idx) > 1:
-            ok[idx] = self._batch_valid(qs[idx])
+            ok[idx] = self._batch_valid(qs[idx], exact)
         else:
-            ok[idx] = [self._raw_valid(q) for q in qs[idx]]
+            ok[idx] = [self._raw_valid(q, exact) for q in qs[idx]]
         return ok
 
     def _get_batch(self):
@@ -518,7 +530,7 @@ class CollisionChecker:
             self._batch[1][:] = self.data.qpos
         return self._batch
 
-    def _batch_valid(self, qs: np.ndarray) -> np.ndarray:
+    def _batch_valid(self, qs: np.ndarray, exact: bool) -> np.ndarray:
         b, qpos, ncon = self._get_batch()
         out = np.empty(len(qs), dtype=bool)
         stage = mujoco.mjtStage.mjSTAGE_POS
@@ -529,12 +541,12 @@ class CollisionChecker:
             b.forward(ids=None if n == self.batch_size else np.arange(n), stage=stage)
             free = ncon[:n] == 0
             out[start : start + n] = free
-            if self.holding and self.allow_table_contact:
-                # contacts are not exposed by the batch: decide these few one by one
+            if exact or (self.holding and self.allow_table_contact):
+                # the batch reports no contacts, only their number: decide these one by one
                 for i in np.flatnonzero(~free):
                     self.data.qpos[self.arm_qpos] = chunk[i]
                     mujoco.mj_kinematics(self.model, self.data)
-                    out[start + i] = not self._collides()
+                    out[start + i] = not self._collides(exact)
         self.stats.n_checks += len(qs)
         return out
 
@@ -593,15 +605,19 @@ class CollisionChecker:
             out.append(a + t * (b - a))
         return np.concatenate(out)
 
-    def check_path(self, path: np.ndarray, resolution: float = DENSE_RESOLUTION) -> bool:
+    def check_path(
+        self, path: np.ndarray, resolution: float = DENSE_RESOLUTION, exact: bool = True
+    ) -> bool:
         """Dense ground-truth check of a piecewise-linear joint path.
 
         Every waypoint and points at most ``resolution`` [rad] apart along every segment are
-        checked (all of them, through :meth:`is_valid_batch`).
+        checked (all of them, through :meth:`is_valid_batch`). By default against the true
+        geometry (``exact``): the padding is the planner's slack, not part of the ground truth.
 
         Args:
             path: (N, 7) waypoints in [rad], N >= 1.
             resolution: largest L2 joint-space step in [rad] between checked configurations.
+            exact: count only real penetration; False also rejects pairs closer than the padding.
 
         Raises:
             InvalidConfig: a malformed path or a resolution that is not > 0.
@@ -613,11 +629,13 @@ class CollisionChecker:
             )
         if not (math.isfinite(resolution) and resolution > 0):
             raise InvalidConfig(f"resolution: must be > 0 rad, got {resolution!r}")
-        return bool(np.all(self.is_valid_batch(self.densify(path, resolution))))
+        return bool(np.all(self.is_valid_batch(self.densify(path, resolution), exact)))
 
-    def first_collision(self, path: np.ndarray, resolution: float = DENSE_RESOLUTION) -> int | None:
-        """Index into :meth:`densify` ``(path, resolution)`` of the first invalid configuration, or None."""
-        bad = np.flatnonzero(~self.is_valid_batch(self.densify(path, resolution)))
+    def first_collision(
+        self, path: np.ndarray, resolution: float = DENSE_RESOLUTION, exact: bool = True
+    ) -> int | None:
+        """Index into ``densify(path, resolution)`` of the first invalid configuration, or None."""
+        bad = np.flatnonzero(~self.is_valid_batch(self.densify(path, resolution), exact))
         return int(bad[0]) if len(bad) else None
 
     # -------------------------------------------------------------- debugging

@@ -120,6 +120,10 @@ def test_padding_rejects_near_misses(cluttered):
         d = bare.min_distance(q_near).distance
         assert 0.0 <= d < 0.004
         assert bare.is_valid(q_near) and not padded.is_valid(q_near)
+        # the exact (ground-truth) check ignores the padding
+        assert padded.is_valid(q_near, exact=True)
+        assert padded.is_valid_batch(np.stack([q_near, q_near]), exact=True).all()
+        assert padded.check_path(q_near[None]) and not padded.check_path(q_near[None], exact=False)
         near += 1
         if near >= 5:
             break
