@@ -14,8 +14,8 @@ The same jitted planner runs on both. A call to :meth:`BatchedPlanner.plan` runs
 stages on the device:
 
 1. *Straight lines*: the start, the goal and the straight start-goal segment of every query are
-   checked, the segment at ``validate_resolution`` (packed into a flat buffer, so each costs only
-   its own points). A query whose start or
+   checked, the segment coarsely and then at ``validate_resolution`` (packed into a flat buffer,
+   so each costs only its own points). A query whose start or
    goal collides fails at once; one whose line is free is solved with the 2-waypoint path.
 2. *RRT-Connect* over ``batch_size`` query slots: fixed-capacity trees (B, 2, C, 7) with parent
    indices, uniform samples within the joint limits, brute-force nearest neighbours, an extend step
@@ -116,13 +116,19 @@ class BatchedPlannerConfig:
         for name in ints:
             v = getattr(self, name)
             if not isinstance(v, (int, np.integer)) or v < 1:
-                raise InvalidConfig(f"BatchedPlannerConfig.{name} must be a positive integer, got {v!r}")
+                raise InvalidConfig(
+                    f"BatchedPlannerConfig.{name} must be a positive integer, got {v!r}"
+                )
         if not isinstance(self.shortcut_rounds, (int, np.integer)) or self.shortcut_rounds < 0:
-            raise InvalidConfig(f"BatchedPlannerConfig.shortcut_rounds must be >= 0, got {self.shortcut_rounds!r}")
+            raise InvalidConfig(
+                f"BatchedPlannerConfig.shortcut_rounds must be >= 0, got {self.shortcut_rounds!r}"
+            )
         for name in ("step", "connect_max", "resolution", "shortcut_max", "validate_resolution"):
             v = getattr(self, name)
             if not isinstance(v, (int, float)) or not math.isfinite(v) or v <= 0:
-                raise InvalidConfig(f"BatchedPlannerConfig.{name} must be a positive number of rad, got {v!r}")
+                raise InvalidConfig(
+                    f"BatchedPlannerConfig.{name} must be a positive number of rad, got {v!r}"
+                )
         if self.resolution > costs.RESAMPLE_STEP:
             raise InvalidConfig(
                 f"BatchedPlannerConfig.resolution must be <= {costs.RESAMPLE_STEP} rad, got {self.resolution}"
@@ -133,7 +139,9 @@ class BatchedPlannerConfig:
                 f"resolution ({self.resolution})"
             )
         if not isinstance(self.check_block, (int, np.integer)) or self.check_block < 2048:
-            raise InvalidConfig(f"BatchedPlannerConfig.check_block must be an integer >= 2048, got {self.check_block!r}")
+            raise InvalidConfig(
+                f"BatchedPlannerConfig.check_block must be an integer >= 2048, got {self.check_block!r}"
+            )
 
     def to_dict(self) -> dict:
         """The settings as a JSON-ready dict."""
@@ -228,7 +236,9 @@ def mujoco_check_fn(checker) -> CheckFn:
     return check_fn
 
 
-def kernel_check_fn(check_config, params, finger: float = FINGER_MAX, block: int = 131072) -> CheckFn:
+def kernel_check_fn(
+    check_config, params, finger: float = FINGER_MAX, block: int = 131072
+) -> CheckFn:
     """The GPU backend: a jittable per-configuration kernel vmapped over the rows.
 
     Args:
@@ -256,7 +266,9 @@ def kernel_check_fn(check_config, params, finger: float = FINGER_MAX, block: int
     return check_fn
 
 
-def make_check_fn(scene, backend: str = "auto", finger: float = FINGER_MAX, **checker_kwargs) -> CheckFn:
+def make_check_fn(
+    scene, backend: str = "auto", finger: float = FINGER_MAX, **checker_kwargs
+) -> CheckFn:
     """Build the collision backend for ``scene``: ``"cpu"`` (MuJoCo C), ``"gpu"`` (sphere kernel).
 
     ``"auto"`` picks ``"gpu"`` when ``jax.default_backend()`` is a GPU, else ``"cpu"``.
@@ -438,8 +450,12 @@ def _rrt_iteration(st: _Slots, cfg: BatchedPlannerConfig, check_fn, lower, upper
     conn = st.conn.at[b, ta].set(jnp.where(reached, new_idx, st.conn[b, ta]))
     conn = conn.at[b, tb].set(jnp.where(reached, near_b, conn[b, tb]))
     it = st.it + running.astype(jnp.int32)
-    status = jnp.where(reached, SOLVED, jnp.where(running & (it >= cfg.max_iters), FAILED, st.status))
-    return st._replace(key=jnp.where(running[:, None], new_key, st.key), it=it, status=status, conn=conn)
+    status = jnp.where(
+        reached, SOLVED, jnp.where(running & (it >= cfg.max_iters), FAILED, st.status)
+    )
+    return st._replace(
+        key=jnp.where(running[:, None], new_key, st.key), it=it, status=status, conn=conn
+    )
 
 
 def _ancestors(parent, leaf, dist, nbits: int):
@@ -502,7 +518,9 @@ class _Proposal(NamedTuple):
     n: jax.Array
 
 
-def _propose_shortcut(path, length, key, vertex_mode, cfg: BatchedPlannerConfig, k_sc: int, p_max: int):
+def _propose_shortcut(
+    path, length, key, vertex_mode, cfg: BatchedPlannerConfig, k_sc: int, p_max: int
+):
     """A random shortcut ``ca -> cb`` of one path: between two vertices or two points on it."""
     seg = jnp.linalg.norm(path[1:] - path[:-1], axis=1)
     e = jnp.arange(p_max - 1)
@@ -546,7 +564,13 @@ def _propose_shortcut(path, length, key, vertex_mode, cfg: BatchedPlannerConfig,
     interior = jnp.where(tb > 0, ib - ia, ib - ia - 1)
     new_len = (ia + 1) + (ta > 0) + (tb > 0) + (length - (ib + (tb > 0)))
     ell = jnp.linalg.norm(cb - ca)
-    useful = (length >= 3) & (interior >= 1) & (new_len <= p_max) & (ell <= cfg.shortcut_max) & (ib < length)
+    useful = (
+        (length >= 3)
+        & (interior >= 1)
+        & (new_len <= p_max)
+        & (ell <= cfg.shortcut_max)
+        & (ib < length)
+    )
     n = _n_intervals(ell, cfg.resolution, k_sc)
     return _Proposal(ia, ta, ib, tb, ca, cb, useful, n)
 
@@ -581,19 +605,33 @@ def _straight_stage(check_fn, cfg: BatchedPlannerConfig, starts, goals, valid, f
     """
     nq = starts.shape[0]
     length = jnp.linalg.norm(goals - starts, axis=1)
-    # Checked at the validation spacing at once, so a free line needs no second, dense check.
-    n_line = _n_intervals(length, cfg.validate_resolution, cfg.check_block)
+    # Coarse first (4x the validation spacing), so that a blocked line costs a quarter of its
+    # points; the survivors are then checked at the validation spacing and need no second check.
+    n_coarse = _n_intervals(length, 4 * cfg.validate_resolution, cfg.check_block)
     a = jnp.concatenate([starts, goals, starts])
     bb = jnp.concatenate([starts, goals, goals])
-    n = jnp.concatenate([jnp.ones(nq, jnp.int32), jnp.ones(nq, jnp.int32), n_line])
-    active = jnp.concatenate([valid, valid, valid])
+    n = jnp.concatenate([jnp.ones(nq, jnp.int32), jnp.ones(nq, jnp.int32), n_coarse])
+    active = jnp.concatenate([valid, valid, valid & ~force_rrt])
     blocked = check_edges_packed(check_fn, a, bb, n, active, cfg.check_block).reshape(3, nq)
-    endpoint_bad = blocked[0] | blocked[1]
-    line_free = valid & ~endpoint_bad & ~blocked[2] & ~force_rrt
-    return endpoint_bad, line_free
+    endpoint_bad = valid & (blocked[0] | blocked[1])
+    candidate = valid & ~endpoint_bad & ~blocked[2] & ~force_rrt
+    n_fine = _n_intervals(length, cfg.validate_resolution, cfg.check_block)
+    fine_blocked = check_edges_packed(check_fn, starts, goals, n_fine, candidate, cfg.check_block)
+    return endpoint_bad, candidate & ~fine_blocked
 
 
-def _rrt_stage(check_fn, cfg: BatchedPlannerConfig, lower, upper, starts, goals, order, n_rrt, key_ids, base_key):
+def _rrt_stage(
+    check_fn,
+    cfg: BatchedPlannerConfig,
+    lower,
+    upper,
+    starts,
+    goals,
+    order,
+    n_rrt,
+    key_ids,
+    base_key,
+):
     """RRT-Connect over the queued queries ``order[:n_rrt]`` with refilled slots.
 
     Returns:
@@ -688,7 +726,9 @@ def _shortcut_block(check_fn, cfg: BatchedPlannerConfig, paths, lengths, keys):
         prop = jax.vmap(lambda p, n, k: _propose_shortcut(p, n, k, vertex_mode, cfg, k_sc, p_max))(
             paths, lengths, ks[:, 1]
         )
-        first = check_segments(check_fn, prop.ca, prop.cb, prop.n, k_sc, prop.useful, include_start=True)
+        first = check_segments(
+            check_fn, prop.ca, prop.cb, prop.n, k_sc, prop.useful, include_start=True
+        )
         ok = prop.useful & (first > prop.n)
         paths, lengths = jax.vmap(_apply_shortcut)(paths, lengths, prop, ok)
         return paths, lengths, jax.random.key_data(ks[:, 0])
@@ -719,7 +759,9 @@ def _shortcut_stage(check_fn, cfg: BatchedPlannerConfig, paths, lengths, need, k
         lengths = lengths.at[w].set(l2, mode="drop")
         return blk + 1, paths, lengths
 
-    _, paths, lengths = jax.lax.while_loop(lambda c: c[0] < n_blocks, body, (jnp.int32(0), paths, lengths))
+    _, paths, lengths = jax.lax.while_loop(
+        lambda c: c[0] < n_blocks, body, (jnp.int32(0), paths, lengths)
+    )
     return paths, lengths
 
 
@@ -757,7 +799,9 @@ def path_lengths_and_costs(paths: np.ndarray, lengths: np.ndarray) -> tuple[np.n
     seg = np.linalg.norm(np.diff(paths, axis=1), axis=2)
     pieces = np.maximum(1, np.ceil(seg / costs.RESAMPLE_STEP - 1e-9))
     live = np.arange(paths.shape[1] - 1)[None, :] < (lengths[:, None] - 1)
-    plen = np.where(lengths >= 2, 1 + np.sum(np.where(live, pieces, 0), axis=1), lengths).astype(np.int64)
+    plen = np.where(lengths >= 2, 1 + np.sum(np.where(live, pieces, 0), axis=1), lengths).astype(
+        np.int64
+    )
     plen = np.where(lengths > 0, plen, 0)
     cost = np.where(lengths > 0, costs.COST_PER_WAYPOINT * plen, costs.FAIL_COST)
     return plen, cost
@@ -798,7 +842,9 @@ class BatchedPlanner:
         upper: np.ndarray = JOINT_UPPER,
     ):
         if not isinstance(config, BatchedPlannerConfig):
-            raise InvalidConfig(f"config: expected a BatchedPlannerConfig, got {type(config).__name__}")
+            raise InvalidConfig(
+                f"config: expected a BatchedPlannerConfig, got {type(config).__name__}"
+            )
         self.config = config
         self.check_fn = check_fn
         self.lower = np.asarray(lower, dtype=np.float32)
@@ -812,7 +858,9 @@ class BatchedPlanner:
             "rrt": jax.jit(
                 lambda s, g, o, n, ids, k: _rrt_stage(check_fn, cfg, lo, hi, s, g, o, n, ids, k)
             ),
-            "shortcut": jax.jit(lambda p, n, need, ids, k: _shortcut_stage(check_fn, cfg, p, n, need, ids, k)),
+            "shortcut": jax.jit(
+                lambda p, n, need, ids, k: _shortcut_stage(check_fn, cfg, p, n, need, ids, k)
+            ),
             "validate": jax.jit(lambda p, n, ok: _validate_stage(check_fn, cfg, p, n, ok)),
         }
         self._compiled: dict = {}
@@ -857,9 +905,13 @@ class BatchedPlanner:
         n = len(qs)
         ids = np.arange(n, dtype=np.int64) if query_ids is None else np.asarray(query_ids)
         if ids.shape != (n,) or (n and (ids.min() < 0 or ids.max() >= 2**31)):
-            raise InvalidConfig(f"query_ids: expected {n} integers in [0, 2**31), got shape {ids.shape}")
+            raise InvalidConfig(
+                f"query_ids: expected {n} integers in [0, 2**31), got shape {ids.shape}"
+            )
         key = np.asarray(jax.random.key_data(jax.random.key(int(seed))))
-        timing = dict(straight_s=0.0, rrt_s=0.0, shortcut_s=0.0, validate_s=0.0, host_s=0.0, compile_s=0.0)
+        timing = dict(
+            straight_s=0.0, rrt_s=0.0, shortcut_s=0.0, validate_s=0.0, host_s=0.0, compile_s=0.0
+        )
 
         success = np.zeros(n, bool)
         status = np.full(n, Status.ITERATION_LIMIT, np.int8)
@@ -873,7 +925,9 @@ class BatchedPlanner:
                 break
             if attempt:
                 n_replanned += len(todo)
-            k = np.asarray(jax.random.key_data(jax.random.fold_in(jax.random.wrap_key_data(key), attempt)))
+            k = np.asarray(
+                jax.random.key_data(jax.random.fold_in(jax.random.wrap_key_data(key), attempt))
+            )
             out = self._plan_once(qs[todo], qg[todo], ids[todo], force[todo], k, timing)
             ok, st, it, p, ln = out
             iterations[todo] += it
@@ -931,7 +985,9 @@ class BatchedPlanner:
                 )
             out.append(q)
         if out[0].shape != out[1].shape:
-            raise InvalidConfig(f"q_start and q_goal differ in shape: {out[0].shape} vs {out[1].shape}")
+            raise InvalidConfig(
+                f"q_start and q_goal differ in shape: {out[0].shape} vs {out[1].shape}"
+            )
         return out
 
     def _plan_once(self, qs, qg, ids, force, key, timing):
@@ -993,7 +1049,11 @@ class BatchedPlanner:
         status = np.where(
             endpoint_bad,
             Status.ENDPOINT_COLLISION,
-            np.where(~found, Status.ITERATION_LIMIT, np.where(valid_path, Status.OK, Status.DENSE_CHECK_FAILED)),
+            np.where(
+                ~found,
+                Status.ITERATION_LIMIT,
+                np.where(valid_path, Status.OK, Status.DENSE_CHECK_FAILED),
+            ),
         ).astype(np.int8)
         ok = status == Status.OK
         timing["host_s"] += time.perf_counter() - t0

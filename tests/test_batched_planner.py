@@ -1,0 +1,223 @@
+"""The batched RRT-Connect: dense-valid paths, detours, exact costs, failures, determinism."""
+
+from __future__ import annotations
+
+import os
+
+os.environ.setdefault("XLA_FLAGS", "--xla_cpu_use_fusion_emitters=false")
+
+import jax.numpy as jnp  # noqa: E402
+import numpy as np  # noqa: E402
+import pytest  # noqa: E402
+from hypothesis import given, settings  # noqa: E402
+from hypothesis import strategies as st  # noqa: E402
+
+from mjx_reorient import batched_planner as bp  # noqa: E402
+from mjx_reorient import costs  # noqa: E402
+from mjx_reorient.collision import CollisionChecker  # noqa: E402
+from mjx_reorient.errors import InvalidConfig  # noqa: E402
+from mjx_reorient.problem import sample_problem  # noqa: E402
+from mjx_reorient.robot import HOME_Q, JOINT_LOWER, JOINT_UPPER  # noqa: E402
+from mjx_reorient.scene import Scene  # noqa: E402
+
+CFG = bp.BatchedPlannerConfig(batch_size=16, max_iters=120, check_block=16384)
+
+
+@pytest.fixture(scope="module")
+def scene():
+    return Scene(sample_problem(3))
+
+
+@pytest.fixture(scope="module")
+def checker(scene):
+    return CollisionChecker(scene)
+
+
+@pytest.fixture(scope="module")
+def planner(checker):
+    return bp.BatchedPlanner(bp.mujoco_check_fn(checker), CFG)
+
+
+def _free(checker, rng, n):
+    out = []
+    while len(out) < n:
+        q = rng.uniform(JOINT_LOWER, JOINT_UPPER, size=(64, 7))
+        out.extend(q[checker.is_valid_batch(q)])
+    return np.array(out[:n])
+
+
+@pytest.fixture(scope="module")
+def queries(checker):
+    """12 free start/goal pairs: 8 whose straight line is blocked (they need a detour), 4 random."""
+    rng = np.random.default_rng(7)
+    blocked, rest = [], []
+    while len(blocked) < 8 or len(rest) < 4:
+        a, b = _free(checker, rng, 2)
+        if not checker.check_motion(a, b):
+            if len(blocked) < 8:
+                blocked.append((a, b))
+        elif len(rest) < 4:
+            rest.append((a, b))
+    pairs = blocked + rest
+    return np.array([p[0] for p in pairs]), np.array([p[1] for p in pairs])
+
+
+@pytest.fixture(scope="module")
+def result(planner, queries):
+    return planner.plan(*queries, seed=0)
+
+
+def test_paths_are_dense_valid_and_end_at_the_queries(result, queries, checker, scene):
+    qs, qg = queries
+    bare = CollisionChecker(scene, padding=0.0)
+    assert result.success.sum() >= 11
+    for i in np.flatnonzero(result.success):
+        path = result.path(i)
+        assert np.allclose(path[0], qs[i], atol=1e-5) and np.allclose(path[-1], qg[i], atol=1e-5)
+        assert np.all(path >= JOINT_LOWER - 1e-6) and np.all(path <= JOINT_UPPER + 1e-6)
+        assert checker.check_path(path, 0.01), f"query {i}: path fails the dense padded check"
+        assert bare.check_path(path, 0.01)
+        assert bp.dense_path_valid(checker, path, 0.01)
+
+
+def test_blocked_lines_get_detours(result, queries, checker):
+    for i in range(8):
+        assert result.success[i], f"query {i} with a blocked straight line was not solved"
+        assert result.iterations[i] > 0
+        assert result.lengths[i] > 2
+    # Free straight lines are answered with the line itself, without RRT iterations.
+    for i in range(8, 12):
+        assert result.success[i] and result.iterations[i] == 0 and result.lengths[i] == 2
+
+
+def test_costs_equal_the_shared_cost_of_the_returned_paths(result):
+    for i in range(len(result)):
+        assert result.cost[i] == pytest.approx(costs.path_cost(result.path(i)), abs=1e-12)
+        if result.success[i]:
+            assert result.path_len[i] == costs.path_len(result.path(i))
+        else:
+            assert result.cost[i] == costs.FAIL_COST
+    # Shortcutting makes detours much shorter than the raw trees would; never below the line.
+    for i in np.flatnonzero(result.success):
+        line = costs.path_len(np.stack([result.path(i)[0], result.path(i)[-1]]))
+        assert result.path_len[i] >= line
+
+
+def test_deterministic_for_a_seed_and_query_ids(planner, queries, result):
+    again = planner.plan(*queries, seed=0)
+    assert np.array_equal(again.cost, result.cost)
+    assert np.array_equal(again.paths, result.paths)
+    # A query's result depends on its id, not on its neighbours or position in the batch.
+    qs, qg = queries
+    perm = np.arange(len(qs))[::-1]
+    shuffled = planner.plan(qs[perm], qg[perm], seed=0, query_ids=perm)
+    assert np.array_equal(shuffled.cost, result.cost[perm])
+    assert np.array_equal(shuffled.iterations, result.iterations[perm])
+
+
+def test_endpoint_in_collision_fails_at_once(planner, queries, checker):
+    qs, qg = queries
+    rng = np.random.default_rng(1)
+    while True:
+        q = rng.uniform(JOINT_LOWER, JOINT_UPPER, size=(64, 7))
+        bad = q[~checker.is_valid_batch(q)]
+        if len(bad):
+            break
+    r = planner.plan(np.stack([bad[0], qs[0]]), np.stack([qg[0], bad[0]]), seed=0)
+    assert not r.success.any()
+    assert np.all(r.status == bp.Status.ENDPOINT_COLLISION)
+    assert np.all(r.cost == costs.FAIL_COST) and np.all(r.iterations == 0)
+
+
+def test_bad_input_raises_invalid_config(planner):
+    with pytest.raises(InvalidConfig, match="shape"):
+        planner.plan(np.zeros((2, 6)), np.zeros((2, 6)))
+    with pytest.raises(InvalidConfig, match="NaN"):
+        planner.plan(np.full((1, 7), np.nan), HOME_Q[None])
+    q = HOME_Q.copy()
+    q[3] = 1.0
+    with pytest.raises(InvalidConfig, match="joint4"):
+        planner.plan(q[None], HOME_Q[None])
+    with pytest.raises(InvalidConfig, match="resolution"):
+        bp.BatchedPlannerConfig(resolution=0.1)
+    with pytest.raises(InvalidConfig, match="batch_size"):
+        bp.BatchedPlannerConfig(batch_size=0)
+
+
+# ---------------------------------------------------------------------------------------------
+# Pure cores against brute force, with an analytic obstacle (no MuJoCo)
+
+
+def _wall(q, active):
+    """Collides where joint 1 lies in (0.3, 0.5): a slab across the joint space."""
+    return (q[:, 0] > 0.3) & (q[:, 0] < 0.5) & active
+
+
+@settings(max_examples=25, deadline=None)
+@given(
+    st.lists(
+        st.tuples(st.floats(-1, 1), st.floats(-1, 1), st.integers(1, 12)), min_size=6, max_size=6
+    )
+)
+def test_packed_edge_check_matches_brute_force(edges):
+    a = np.zeros((6, 7), np.float32)
+    b = np.zeros((6, 7), np.float32)
+    a[:, 0] = [e[0] for e in edges]
+    b[:, 0] = [e[1] for e in edges]
+    n = np.array([e[2] for e in edges], np.int32)
+    active = np.array([True, True, True, True, False, True])
+    got = np.asarray(
+        bp.check_edges_packed(
+            _wall, jnp.asarray(a), jnp.asarray(b), jnp.asarray(n), jnp.asarray(active), 16
+        )
+    )
+    first = np.asarray(
+        bp.check_segments(
+            _wall, jnp.asarray(a), jnp.asarray(b), jnp.asarray(n), 12, jnp.asarray(active)
+        )
+    )
+    for i in range(6):
+        t = np.arange(1, n[i] + 1) / n[i]
+        x = (a[i, 0] + t * (b[i, 0] - a[i, 0])).astype(np.float32)
+        hit = (x > 0.3) & (x < 0.5)
+        expect = bool(hit.any()) and active[i]
+        assert got[i] == expect
+        if active[i]:
+            assert first[i] == (np.argmax(hit) + 1 if hit.any() else n[i] + 1)
+
+
+@settings(max_examples=30, deadline=None)
+@given(
+    st.lists(st.lists(st.floats(-3, 3), min_size=7, max_size=7), min_size=1, max_size=9),
+    st.integers(0, 3),
+)
+def test_vectorized_path_len_equals_costs(points, pad):
+    path = np.array(points)
+    padded = np.concatenate([path, np.repeat(path[-1:], pad, axis=0)])[None]
+    plen, cost = bp.path_lengths_and_costs(padded, np.array([len(path)]))
+    assert plen[0] == costs.path_len(path)
+    assert cost[0] == pytest.approx(costs.path_cost(path))
+    plen, cost = bp.path_lengths_and_costs(padded, np.array([0]))
+    assert plen[0] == 0 and cost[0] == costs.FAIL_COST
+
+
+def test_plans_around_an_analytic_wall():
+    """A wall in joint 1 with a gap only where joint 2 > 0.3: every path must use the gap."""
+
+    def wall(q, active):
+        return (q[:, 0] > -0.2) & (q[:, 0] < 0.2) & (q[:, 1] < 0.3) & active
+
+    cfg = bp.BatchedPlannerConfig(batch_size=8, max_iters=150, check_block=4096, shortcut_rounds=20)
+    pl = bp.BatchedPlanner(wall, cfg)
+    qs = np.tile(HOME_Q, (6, 1))
+    qg = qs.copy()
+    qs[:, 0], qg[:, 0] = -1.0, 1.0
+    qs[:, 1] = qg[:, 1] = np.linspace(-1.0, 0.0, 6)
+    r = pl.plan(qs, qg, seed=3)
+    assert r.success.all()
+    assert np.all(r.iterations > 0)
+    for i in range(6):
+        dense = costs.resample_path(r.path(i), 0.01)
+        assert not np.asarray(wall(jnp.asarray(dense), jnp.ones(len(dense), bool))).any()
+        crossing = dense[np.abs(dense[:, 0]) < 0.2]
+        assert np.all(crossing[:, 1] >= 0.3)
