@@ -17,6 +17,7 @@ from test_plan import (
     make_plan,
     pick_place_parts,
     pick_place_steps,
+    two_stage_steps,
 )
 
 from mjx_reorient.errors import InvalidConfig
@@ -52,6 +53,13 @@ def test_valid_plan_succeeds(result, problem):
     assert result.unconverged_moves == []
     d = result.to_dict()
     assert d["success"] is True and len(d["final_pose"]) == 7
+
+
+def test_two_stage_plan_succeeds(problem):
+    steps, mid = two_stage_steps(problem)
+    res = execute_plan(make_plan(problem, steps, reorientation_poses=[mid]), problem)
+    assert res.success, res.reason
+    assert not res.object_dropped
 
 
 def test_object_is_lifted_not_pushed(problem, parts):

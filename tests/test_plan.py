@@ -203,6 +203,33 @@ def into_table_steps(parts: dict) -> list[Step]:
     return pick_place_steps(parts) + [Step.move(path)]
 
 
+def two_stage_steps(problem: Problem, mid_dy: float = 0.04) -> tuple[list[Step], np.ndarray]:
+    """Pick and place at an intermediate pose ``mid_dy`` [m] along +y, then on to the goal.
+
+    Returns:
+        The steps and the intermediate pose (7,).
+    """
+    mid = problem.start_pose.copy()
+    mid[1] += mid_dy
+    first = Problem(
+        obj=problem.obj,
+        start_pose=problem.start_pose,
+        goal_pose=mid,
+        robot_q=problem.robot_q,
+        object_source=problem.object_source,
+    )
+    a = pick_place_parts(first)
+    second = Problem(
+        obj=problem.obj,
+        start_pose=mid,
+        goal_pose=problem.goal_pose,
+        robot_q=a["retreat"][-1],
+        object_source=problem.object_source,
+    )
+    b = pick_place_parts(second)
+    return pick_place_steps(a) + pick_place_steps(b), mid
+
+
 # ---------------------------------------------------------------------------------------------
 # Fixtures
 
@@ -381,6 +408,17 @@ def test_carried_object_hits_clutter():
         e.startswith("step 3 (move, holding)") and "carried object touches clutter" in e
         for e in errs
     ), errs
+
+
+def test_two_stage_plan_with_reorientation_pose(problem):
+    steps, mid = two_stage_steps(problem)
+    report = check_plan(make_plan(problem, steps, reorientation_poses=[mid]), problem)
+    assert report.ok, report.errors
+    assert report.stats["n_releases"] == 2
+    # Without the intermediate pose in reorientation_poses the first release is at the wrong spot.
+    errs = _errors(make_plan(problem, steps), problem)
+    assert any("step 4 (release 0)" in e and "from the goal pose" in e for e in errs), errs
+    assert any("step 10 (release 1): one release too many" in e for e in errs), errs
 
 
 def test_wrong_reorientation_poses(plan, problem):
