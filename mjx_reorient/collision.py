@@ -191,7 +191,9 @@ class CollisionChecker:
         batch_size: configurations per ``mujoco.batch`` call in :meth:`is_valid_batch`.
         nthread: threads of ``mujoco.batch`` (0: all CPUs).
         use_batch: whether :meth:`is_valid_batch` uses ``mujoco.batch`` (True) or a Python loop
-            over ``mj_kinematics`` + ``mj_collision`` (False).
+            over ``mj_kinematics`` + ``mj_collision`` (False, the default: on the 2-core CPU the
+            loop measured 88k-135k checks/s against the batch's 64k-114k, because the batch runs
+            the whole position stage; see ``experiments/bench_planning.py``).
 
     Raises:
         InvalidConfig: a negative padding or tolerance, a bad finger opening or batch size.
@@ -205,7 +207,7 @@ class CollisionChecker:
         finger_opening: float = robot.MAX_OPENING,
         batch_size: int = 1024,
         nthread: int = 0,
-        use_batch: bool = True,
+        use_batch: bool = False,
     ):
         if not (math.isfinite(padding) and padding >= 0):
             raise InvalidConfig(f"padding: must be a finite number >= 0 m, got {padding!r}")

@@ -95,7 +95,7 @@ def test_batch_matches_single_checks(cluttered):
     for use_batch in (False, True):
         checker.use_batch = use_batch
         np.testing.assert_array_equal(checker.is_valid_batch(qs), single)
-    checker.use_batch = True
+    checker.use_batch = False
 
 
 def test_padding_rejects_near_misses(cluttered):
