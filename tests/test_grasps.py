@@ -1,0 +1,212 @@
+"""Tests of mjx_reorient.grasps: antipodal geometry, posed filtering, transfer, determinism."""
+
+from __future__ import annotations
+
+import xml.etree.ElementTree as ET
+
+import mujoco
+import numpy as np
+import pytest
+import trimesh
+
+from mjx_reorient import grasps, objects, placements, robot
+from mjx_reorient.errors import InvalidConfig, InvalidPose
+from mjx_reorient.geometry import invert, matrix_to_pose, pose_to_matrix
+from mjx_reorient.problem import Problem, Table
+
+CFG = grasps.GraspConfig()
+
+
+def _resting_pose(obj, k: int = 0, yaw: float = 0.3, xy=(0.5, 0.1)) -> np.ndarray:
+    sp = placements.stable_placements(obj, table_height=0.0)
+    c, s = np.cos(yaw), np.sin(yaw)
+    t = np.eye(4)
+    t[:3, :3] = np.array([[c, -s, 0], [s, c, 0], [0, 0, 1]]) @ sp.rotations[k]
+    t[:3, 3] = [xy[0], xy[1], sp.heights[k]]
+    return matrix_to_pose(t)
+
+
+def _problem(obj, pose) -> Problem:
+    return Problem(obj=obj, start_pose=pose, goal_pose=pose, table=Table())
+
+
+def _face_normals_at(obj, points):
+    surface = trimesh.util.concatenate(list(obj.hulls))
+    closest, dist, tri = trimesh.proximity.closest_point(surface, points)
+    return np.asarray(surface.face_normals)[tri], dist
+
+
+@pytest.mark.parametrize("name", ["box_04", "cylinder_00"])
+def test_object_grasps_are_antipodal(name):
+    obj = objects.load_library_object(name)
+    gs = grasps.AntipodalGraspPlanner().object_grasps(obj)
+    assert len(gs) > 20
+    g = len(gs)
+    assert gs.tcp.shape == (g, 4, 4) and gs.contacts.shape == (g, 2, 3)
+    assert np.all(gs.width <= robot.MAX_OPENING) and np.all(gs.width <= CFG.max_width + 1e-12)
+    assert np.all(gs.quality > CFG.alpha) and np.all(gs.quality <= 1.0)
+    assert np.all(np.diff(gs.quality) <= 1e-12)  # sorted, best first
+    c1, c2 = gs.contacts[:, 0], gs.contacts[:, 1]
+    line = c2 - c1
+    assert np.allclose(np.linalg.norm(line, axis=1), gs.width)
+    line /= np.linalg.norm(line, axis=1, keepdims=True)
+    # Both contacts lie on the surface; both normals are inside the friction cone of the line.
+    n1, d1 = _face_normals_at(obj, c1)
+    n2, d2 = _face_normals_at(obj, c2)
+    assert d1.max() < 1e-6 and d2.max() < 1e-6
+    theta = np.arctan(CFG.mu)
+    assert np.all(np.einsum("ij,ij->i", line, -n1) >= np.cos(theta) - 1e-9)
+    assert np.all(np.einsum("ij,ij->i", line, n2) >= np.cos(theta) - 1e-9)
+    # Frames: rigid, hand y along the contact line, tcp on the line at the default depth.
+    r = gs.tcp[:, :3, :3]
+    assert np.allclose(np.einsum("nji,njk->nik", r, r), np.eye(3), atol=1e-9)
+    assert np.allclose(np.linalg.det(r), 1.0)
+    assert np.allclose(np.abs(np.einsum("ij,ij->i", r[:, :, 1], line)), 1.0)
+    assert np.allclose(gs.tcp[:, :3, 3], 0.5 * (c1 + c2), atol=1e-9)
+
+
+def test_fingers_cover_the_contacts():
+    """Each contact lies on a pad's inner face, inside its footprint (independent of the planner)."""
+    hand = grasps.hand_geometry()
+    obj = objects.load_library_object("mug_00")
+    gs = grasps.AntipodalGraspPlanner().object_grasps(obj)
+    assert len(gs) > 0
+    local = np.einsum("nji,nkj->nki", gs.tcp[:, :3, :3], gs.contacts - gs.tcp[:, None, :3, 3])
+    assert np.allclose(np.abs(local[..., 1]), gs.width[:, None] / 2, atol=1e-9)
+    assert np.all(np.abs(local[..., 0]) <= hand.pad_half_width)
+    tip = hand.tip_reach
+    assert np.all(local[..., 2] <= tip) and np.all(local[..., 2] >= tip - hand.pad_length)
+
+
+def _independent_hand_model(problem: Problem, obj, pose):
+    """Hand of panda.xml (parsed with ElementTree) on a free joint, plus table and object."""
+    root = ET.parse(robot.PANDA_XML).getroot()
+    hand = next(b for b in root.iter("body") if b.get("name") == "hand")
+    hand.attrib.pop("pos", None)
+    hand.attrib.pop("quat", None)
+    hand.insert(0, ET.Element("freejoint", name="hand_free"))
+    xml = ET.Element("mujoco")
+    xml.append(root.find("compiler"))
+    xml.append(root.find("default"))
+    wb = ET.SubElement(xml, "worldbody")
+    wb.append(hand)
+    spec = mujoco.MjSpec.from_string(ET.tostring(xml, encoding="unicode"))
+    t = problem.table
+    spec.worldbody.add_geom(
+        name="table",
+        type=mujoco.mjtGeom.mjGEOM_BOX,
+        size=[t.half_size[0], t.half_size[1], t.thickness / 2],
+        pos=[t.center[0], t.center[1], t.height - t.thickness / 2],
+    )
+    objects.add_object_to_spec(spec, obj, "obj", pose, free=False, visual=False)
+    return spec.compile()
+
+
+def test_posed_grasps_never_touch_table_or_object():
+    obj = objects.load_library_object("box_04")
+    pose = _resting_pose(obj)
+    problem = _problem(obj, pose)
+    gs = grasps.AntipodalGraspPlanner().object_grasps(obj)
+    posed = grasps.posed_grasps(problem, obj, pose, gs)
+    assert 0 < len(posed) < len(gs)  # some grasps (e.g. from below) must go
+    assert np.allclose(posed.tcp, pose_to_matrix(pose) @ gs.tcp[posed.index])
+    m = _independent_hand_model(problem, obj, pose)
+    d = mujoco.MjData(m)
+    table = m.geom("table").id
+    obj_geoms = {m.geom(f"obj_col{k}").id for k in range(len(obj.hulls))}
+    site = m.site("tcp").id
+    fingers = [m.joint(n).qposadr[0] for n in robot.FINGER_JOINTS]
+    hand_boxes = [g for g in range(m.ngeom) if m.geom_group[g] == 3 and m.geom_bodyid[g] != 0]
+    hand_boxes = [g for g in hand_boxes if g not in obj_geoms]
+    for i in range(len(posed)):
+        d.qpos[:7] = [0, 0, 0, 1, 0, 0, 0]
+        d.qpos[fingers] = posed.width[i] / 2 + CFG.clearance
+        mujoco.mj_kinematics(m, d)
+        t_site = np.eye(4)
+        t_site[:3, :3], t_site[:3, 3] = d.site_xmat[site].reshape(3, 3), d.site_xpos[site]
+        hand_pose = posed.tcp[i] @ invert(t_site)  # hand frame = free body frame at qpos 0
+        d.qpos[:7] = matrix_to_pose(hand_pose)
+        mujoco.mj_forward(m, d)
+        assert np.allclose(d.site_xpos[site], posed.tcp[i][:3, 3], atol=1e-9)
+        for c in d.contact[: d.ncon]:
+            pair = {int(c.geom1), int(c.geom2)}
+            assert not (table in pair and c.dist < 0), f"grasp {i} penetrates the table"
+            assert not (pair & obj_geoms and c.dist < 0), f"grasp {i} penetrates the object"
+        # Geometric check without MuJoCo's collision: every box corner of the hand above the table.
+        for g in hand_boxes:
+            corners = np.array([[sx, sy, sz] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)])
+            world = (corners * m.geom_size[g]) @ d.geom_xmat[g].reshape(3, 3).T + d.geom_xpos[g]
+            assert world[:, 2].min() >= problem.table.height - 1e-9
+
+
+def test_flat_box_has_grasps_from_above():
+    obj = objects.load_library_object("box_04")  # 0.142 x 0.065 x 0.022 m
+    sp = placements.stable_placements(obj)
+    flat = int(np.argmax(np.abs(sp.rotations[:, 2, 2])))  # object z (thinnest) vertical
+    pose = _resting_pose(obj, k=flat)
+    posed = grasps.posed_grasps(_problem(obj, pose), obj, pose, grasps.object_grasps(obj))
+    assert len(posed) > 0
+    down = posed.approach[:, 2] < -0.95
+    assert np.any(down)
+    assert np.all(posed.tcp[:, 2, 3] >= CFG.min_tcp_height)
+
+
+def test_transfer_is_consistent():
+    rng = np.random.default_rng(4)
+    obj = objects.load_library_object("cylinder_00")
+    gs = grasps.object_grasps(obj)
+    for _ in range(5):
+        qa, qb = rng.normal(size=4), rng.normal(size=4)
+        pi = np.concatenate([rng.uniform(-1, 1, 3), qa / np.linalg.norm(qa)])
+        pj = np.concatenate([rng.uniform(-1, 1, 3), qb / np.linalg.norm(qb)])
+        gi = pose_to_matrix(pi) @ gs.tcp
+        gj = grasps.transfer(gi, pi, pj)
+        assert np.allclose(gj, pose_to_matrix(pj) @ gs.tcp, atol=1e-9)
+        assert np.allclose(grasps.transfer(gj, pj, pi), gi, atol=1e-9)
+        # The grasp relative to the object is unchanged.
+        assert np.allclose(invert(pose_to_matrix(pj)) @ gj, gs.tcp, atol=1e-9)
+
+
+def test_deterministic_and_cached():
+    obj = objects.load_library_object("lshape_00")
+    cfg = grasps.GraspConfig(seed=3, max_grasps=50)
+    a = grasps.AntipodalGraspPlanner(cfg)._compute(obj)
+    b = grasps.AntipodalGraspPlanner(cfg)._compute(obj)
+    assert np.array_equal(a.tcp, b.tcp) and np.array_equal(a.quality, b.quality)
+    c = grasps.AntipodalGraspPlanner(grasps.GraspConfig(seed=4, max_grasps=50))._compute(obj)
+    assert not (a.tcp.shape == c.tcp.shape and np.allclose(a.tcp, c.tcp))
+    planner = grasps.AntipodalGraspPlanner(cfg)
+    assert planner.object_grasps(obj) is planner.object_grasps(obj)
+    assert len(planner.object_grasps(obj)) <= 50
+
+
+def test_nms_keeps_grasps_apart():
+    obj = objects.load_library_object("box_05")
+    gs = grasps.object_grasps(obj)
+    pos, rot = gs.tcp[:, :3, 3], gs.tcp[:, :3, :3]
+    dist = np.linalg.norm(pos[:, None] - pos[None], axis=2)
+    cos = (np.einsum("aij,bij->ab", rot, rot) - 1) / 2
+    close = (dist < CFG.nms_distance) & (cos > np.cos(CFG.nms_angle))
+    np.fill_diagonal(close, False)
+    assert not close.any()
+
+
+def test_interface_and_bad_input():
+    with pytest.raises(TypeError):
+        grasps.GraspPlanner()
+    with pytest.raises(InvalidConfig):
+        grasps.GraspConfig(mu=-1.0)
+    with pytest.raises(InvalidConfig):
+        grasps.GraspConfig(clearance=0.05)
+    with pytest.raises(InvalidConfig):
+        grasps.GraspConfig(n_approach=0)
+    with pytest.raises(InvalidConfig):
+        grasps.GraspConfig(alpha=1.5)
+    with pytest.raises(InvalidConfig):
+        grasps.AntipodalGraspPlanner().object_grasps("box_04")
+    obj = objects.load_library_object("box_05")
+    problem = _problem(obj, _resting_pose(obj))
+    with pytest.raises(InvalidPose):
+        grasps.posed_grasps(problem, obj, [0, 0, 0, 2, 0, 0, 0], grasps.object_grasps(obj))
+    with pytest.raises(InvalidConfig):
+        grasps.posed_grasps("scene", obj, problem.start_pose, grasps.object_grasps(obj))
