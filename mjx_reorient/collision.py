@@ -43,6 +43,7 @@ import numpy as np
 from mjx_reorient import robot
 from mjx_reorient.errors import InvalidConfig, InvalidPose
 from mjx_reorient.geometry import check_pose, matrix_to_quat
+from mjx_reorient.scene import OBJECT_BODY
 
 __all__ = [
     "DEFAULT_PADDING",
@@ -232,7 +233,7 @@ class CollisionChecker:
         self.finger_qpos = robot.finger_qpos_ids(m)
         self.lower = np.asarray(robot.JOINT_LOWER, dtype=float)
         self.upper = np.asarray(robot.JOINT_UPPER, dtype=float)
-        obj_body = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, "object")
+        obj_body = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, OBJECT_BODY)
         jnt = m.body_jntadr[obj_body]
         self.object_qpos = int(m.jnt_qposadr[jnt])
         self.held_body = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, HELD_BODY)
@@ -297,10 +298,12 @@ class CollisionChecker:
             n1, n2 = base.body(b1).name, base.body(b2).name
             if frozenset((n1, n2)) not in existing:
                 spec.add_exclude(bodyname1=n1, bodyname2=n2)
-        obj = spec.body("object")
+        obj = spec.body(OBJECT_BODY)
         hand = spec.body("hand")
         if obj is None or hand is None:
-            raise InvalidConfig("the scene needs a body 'object' and the Panda's body 'hand'")
+            raise InvalidConfig(
+                f"the scene needs a body {OBJECT_BODY!r} and the Panda's body 'hand'"
+            )
         # a non-identity placeholder pose; the real one is written into body_pos/body_quat
         held = hand.add_body(name=HELD_BODY, pos=[0.0, 0.0, 0.2], quat=[0.0, 1.0, 0.0, 0.0])
         for g in obj.geoms:
