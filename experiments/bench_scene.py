@@ -46,12 +46,17 @@ def main() -> None:
         t1 = time.perf_counter()
         scene = Scene(prob)
         t2 = time.perf_counter()
-        cands = placements.candidate_poses(prob.obj, prob.start_pose, prob.goal_pose, prob.table.height)
+        cands = placements.candidate_poses(
+            prob.obj, prob.start_pose, prob.goal_pose, prob.table.height
+        )
         t3 = time.perf_counter()
         assert len(cands) >= 2 and scene.model.nbody > 10
         for k, v in zip(rows, (t1 - t0, t2 - t1, t3 - t2, t3 - t0), strict=True):
             rows[k].append(v)
-    out = {k: {"median_ms": 1e3 * float(np.median(v)), "p90_ms": 1e3 * float(np.percentile(v, 90))} for k, v in rows.items()}
+    out = {
+        k: {"median_ms": 1e3 * float(np.median(v)), "p90_ms": 1e3 * float(np.percentile(v, 90))}
+        for k, v in rows.items()
+    }
     if args.mjx:
         from mujoco import mjx
 

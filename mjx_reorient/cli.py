@@ -39,10 +39,14 @@ def cmd_scene(args) -> int:
 def cmd_sample_problem(args) -> int:
     from mjx_reorient.problem import SampleConfig, sample_problem, save_problem
 
-    problem = sample_problem(args.seed, SampleConfig(n_clutter=args.clutter), object_name=args.object)
+    problem = sample_problem(
+        args.seed, SampleConfig(n_clutter=args.clutter), object_name=args.object
+    )
     out = Path(args.out)
     path = save_problem(problem, out / "problem.json" if out.suffix != ".json" else out)
-    print(f"wrote {path} (object {problem.object_source.get('library')}, {len(problem.clutter)} clutter)")
+    print(
+        f"wrote {path} (object {problem.object_source.get('library')}, {len(problem.clutter)} clutter)"
+    )
     return 0
 
 
@@ -51,7 +55,9 @@ def cmd_candidates(args) -> int:
     from mjx_reorient.problem import load_problem
 
     problem = load_problem(args.problem)
-    poses = candidate_poses(problem.obj, problem.start_pose, problem.goal_pose, problem.table.height, m=args.m, n=args.n)
+    poses = candidate_poses(
+        problem.obj, problem.start_pose, problem.goal_pose, problem.table.height, m=args.m, n=args.n
+    )
     if args.json:
         print(json.dumps([[float(v) for v in p] for p in poses]))
     else:
@@ -79,9 +85,13 @@ def cmd_demo(args) -> int:
     t1 = time.perf_counter()
     scene = Scene(problem)
     t2 = time.perf_counter()
-    poses = candidate_poses(problem.obj, problem.start_pose, problem.goal_pose, problem.table.height)
+    poses = candidate_poses(
+        problem.obj, problem.start_pose, problem.goal_pose, problem.table.height
+    )
     t3 = time.perf_counter()
-    print(f"problem (seed {args.seed}): object {problem.object_source['library']}, {len(problem.clutter)} clutter items")
+    print(
+        f"problem (seed {args.seed}): object {problem.object_source['library']}, {len(problem.clutter)} clutter items"
+    )
     print(f"  start {_fmt_pose(problem.start_pose)}")
     print(f"  goal  {_fmt_pose(problem.goal_pose)}")
     _print_candidates(poses)
@@ -113,7 +123,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", required=True, help="output .xml path")
     p.set_defaults(func=cmd_scene)
 
-    p = sub.add_parser("sample-problem", help="write a random valid problem from the object library")
+    p = sub.add_parser(
+        "sample-problem", help="write a random valid problem from the object library"
+    )
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--out", required=True, help="output directory (or .json path)")
     p.add_argument("--clutter", type=int, default=5, help="number of clutter objects")

@@ -17,7 +17,9 @@ def cmd_solve(args) -> int:
     if args.solver not in SOLVERS:
         from mjx_reorient.errors import InvalidConfig
 
-        raise InvalidConfig(f"--solver {args.solver!r} is unknown; valid solvers: {sorted(SOLVERS)}")
+        raise InvalidConfig(
+            f"--solver {args.solver!r} is unknown; valid solvers: {sorted(SOLVERS)}"
+        )
     cfg = SolverConfig(budget=args.budget, max_grasps=args.max_grasps, seed=args.seed)
     plan = solve(problem, args.solver, cfg)
     out = save_plan(plan, args.out, problem)
@@ -77,7 +79,9 @@ def cmd_execute(args) -> int:
 
 def register(sub) -> None:
     """Add the subcommands to the main parser's subparsers."""
-    p = sub.add_parser("solve", help="plan a problem and write PLAN.json (+ scene and problem beside it)")
+    p = sub.add_parser(
+        "solve", help="plan a problem and write PLAN.json (+ scene and problem beside it)"
+    )
     p.add_argument("problem", help="problem JSON (format mjx_reorient.problem/1)")
     p.add_argument("--solver", default="es", help="solver: es (exhaustive, real planning)")
     p.add_argument("--budget", type=float, default=60.0, help="time budget in seconds")

@@ -93,14 +93,20 @@ def check_pose(pose, name: str = "pose") -> np.ndarray:
     try:
         p = np.asarray(pose, dtype=float)
     except (TypeError, ValueError):
-        raise InvalidPose(f"{name}: expected 7 numbers [x, y, z, qw, qx, qy, qz], got {pose!r}") from None
+        raise InvalidPose(
+            f"{name}: expected 7 numbers [x, y, z, qw, qx, qy, qz], got {pose!r}"
+        ) from None
     if p.shape != (7,):
-        raise InvalidPose(f"{name}: expected 7 numbers [x, y, z, qw, qx, qy, qz], got shape {p.shape}")
+        raise InvalidPose(
+            f"{name}: expected 7 numbers [x, y, z, qw, qx, qy, qz], got shape {p.shape}"
+        )
     if not np.all(np.isfinite(p)):
         raise InvalidPose(f"{name}: contains NaN or infinite values: {p.tolist()}")
     norm = float(np.linalg.norm(p[3:]))
     if abs(norm - 1.0) > QUAT_TOL:
-        raise InvalidPose(f"{name}: quaternion norm is {norm:.6f}, expected 1 (w-first unit quaternion)")
+        raise InvalidPose(
+            f"{name}: quaternion norm is {norm:.6f}, expected 1 (w-first unit quaternion)"
+        )
     p = p.copy()
     p[3:] /= norm
     return p

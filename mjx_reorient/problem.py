@@ -85,7 +85,9 @@ class Clutter:
         t = pose_to_matrix(self.pose)
         if self.half_size is not None:
             h = np.asarray(self.half_size)
-            corners = np.array([[sx, sy, sz] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)]) * h
+            corners = (
+                np.array([[sx, sy, sz] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)]) * h
+            )
             pieces = [corners]
         else:
             pieces = [np.asarray(p.vertices) for p in self.obj.hulls]
@@ -168,7 +170,9 @@ def _numbers(value, n: int, what: str) -> np.ndarray:
 
 def _load_object(spec, base_dir: Path, what: str) -> tuple[objlib.ObjectModel, dict]:
     if not isinstance(spec, dict):
-        raise InvalidProblem(f"{what}: expected an object like {{\"library\": name}} or {{\"mesh\": path, \"scale\": s}}")
+        raise InvalidProblem(
+            f'{what}: expected an object like {{"library": name}} or {{"mesh": path, "scale": s}}'
+        )
     if "library" in spec:
         return objlib.load_library_object(str(spec["library"])), {"library": str(spec["library"])}
     if "mesh" in spec:
@@ -181,7 +185,7 @@ def _load_object(spec, base_dir: Path, what: str) -> tuple[objlib.ObjectModel, d
         except InvalidMesh as e:
             raise InvalidMesh(f"{what}: {e}") from None
         return obj, {"mesh": str(spec["mesh"]), "scale": float(scale)}
-    raise InvalidProblem(f"{what}: needs a \"library\" name or a \"mesh\" path")
+    raise InvalidProblem(f'{what}: needs a "library" name or a "mesh" path')
 
 
 def problem_from_dict(data: dict, base_dir: Path = Path("."), validate: bool = True) -> Problem:
@@ -195,10 +199,10 @@ def problem_from_dict(data: dict, base_dir: Path = Path("."), validate: bool = T
     if not isinstance(data, dict):
         raise InvalidProblem("problem: the top level must be a JSON object")
     if data.get("format") != FORMAT:
-        raise InvalidProblem(f"problem: \"format\" must be \"{FORMAT}\", got {data.get('format')!r}")
+        raise InvalidProblem(f'problem: "format" must be "{FORMAT}", got {data.get("format")!r}')
     for key in ("object", "start_pose", "goal_pose"):
         if key not in data:
-            raise InvalidProblem(f"problem: missing required field \"{key}\"")
+            raise InvalidProblem(f'problem: missing required field "{key}"')
     known = {"format", "object", "start_pose", "goal_pose", "clutter", "table", "robot_q"}
     extra = sorted(set(data) - known)
     if extra:
@@ -222,13 +226,17 @@ def problem_from_dict(data: dict, base_dir: Path = Path("."), validate: bool = T
     for i, c in enumerate(data.get("clutter", []) or []):
         what = f"clutter[{i}]"
         if not isinstance(c, dict) or "pose" not in c:
-            raise InvalidProblem(f"{what}: expected {{\"box\": [hx, hy, hz], \"pose\": [...]}} or a mesh/library object with a pose")
+            raise InvalidProblem(
+                f'{what}: expected {{"box": [hx, hy, hz], "pose": [...]}} or a mesh/library object with a pose'
+            )
         pose = check_pose(c["pose"], f"{what}.pose")
         if "box" in c:
             h = _numbers(c["box"], 3, f"{what}.box")
             if np.any(h <= 0):
                 raise InvalidProblem(f"{what}.box: half sizes must be positive, got {h.tolist()}")
-            clutter.append(Clutter(pose=pose, half_size=tuple(h.tolist()), source={"box": h.tolist()}))
+            clutter.append(
+                Clutter(pose=pose, half_size=tuple(h.tolist()), source={"box": h.tolist()})
+            )
         else:
             cobj, csrc = _load_object({k: v for k, v in c.items() if k != "pose"}, base_dir, what)
             clutter.append(Clutter(pose=pose, obj=cobj, source=csrc))
@@ -271,12 +279,18 @@ def _check_on_table(vertices: np.ndarray, table: Table, what: str) -> None:
     low = float(vertices[:, 2].min())
     gap = low - table.height
     if gap > REST_TOL:
-        raise InvalidPose(f"{what}: floating {gap * 1000:.1f} mm above the table (must rest on it within {REST_TOL * 1000:.0f} mm)")
+        raise InvalidPose(
+            f"{what}: floating {gap * 1000:.1f} mm above the table (must rest on it within {REST_TOL * 1000:.0f} mm)"
+        )
     if gap < -REST_TOL:
-        raise InvalidPose(f"{what}: penetrating the table by {-gap * 1000:.1f} mm (must rest on it within {REST_TOL * 1000:.0f} mm)")
+        raise InvalidPose(
+            f"{what}: penetrating the table by {-gap * 1000:.1f} mm (must rest on it within {REST_TOL * 1000:.0f} mm)"
+        )
     support = vertices[vertices[:, 2] < low + 2 * REST_TOL, :2]
     if not np.all(table.contains_xy(support)):
-        raise InvalidPose(f"{what}: not on the table (its support lies outside the table top {table.center} +- {table.half_size})")
+        raise InvalidPose(
+            f"{what}: not on the table (its support lies outside the table top {table.center} +- {table.half_size})"
+        )
 
 
 def _convex_overlap(a: np.ndarray, b: np.ndarray, tol: float = 1e-3) -> bool:
@@ -316,10 +330,13 @@ def validate_problem(problem: Problem) -> None:
         _check_on_table(np.concatenate(verts), table, f"clutter[{i}]")
         pieces.append(verts)
     start_pieces = [
-        np.asarray(h.vertices) @ pose_to_matrix(problem.start_pose)[:3, :3].T + problem.start_pose[:3]
+        np.asarray(h.vertices) @ pose_to_matrix(problem.start_pose)[:3, :3].T
+        + problem.start_pose[:3]
         for h in problem.obj.hulls
     ]
-    named = [(f"clutter[{i}]", p) for i, p in enumerate(pieces)] + [("the object's start pose", start_pieces)]
+    named = [(f"clutter[{i}]", p) for i, p in enumerate(pieces)] + [
+        ("the object's start pose", start_pieces)
+    ]
     for i in range(len(named)):
         for j in range(i + 1, len(named)):
             (na, pa), (nb, pb) = named[i], named[j]
@@ -398,7 +415,9 @@ def _footprint(vertices: np.ndarray) -> tuple[np.ndarray, float]:
     return c, float(np.linalg.norm(vertices[:, :2] - c, axis=1).max())
 
 
-def sample_problem(seed: int, config: SampleConfig = SampleConfig(), object_name: str | None = None) -> Problem:
+def sample_problem(
+    seed: int, config: SampleConfig = SampleConfig(), object_name: str | None = None
+) -> Problem:
     """A random valid problem: a library object, start and goal resting poses, and clutter.
 
     Deterministic in ``seed``. The start and goal use different stable placements when the object
@@ -430,7 +449,9 @@ def sample_problem(seed: int, config: SampleConfig = SampleConfig(), object_name
             k = int(rng.choice(len(probs), p=probs))
             if exclude_k is not None and len(probs) > 1 and k == exclude_k:
                 continue
-            pose = _resting_pose(obj, stable, k, rng.uniform(-np.pi, np.pi), polar(config.reach, config.max_angle))
+            pose = _resting_pose(
+                obj, stable, k, rng.uniform(-np.pi, np.pi), polar(config.reach, config.max_angle)
+            )
             c, rad = _footprint(_world_vertices(obj, pose))
             if free(c, rad) and np.all(table.contains_xy(c, margin=rad)):
                 taken.append((c, rad))
@@ -448,7 +469,9 @@ def sample_problem(seed: int, config: SampleConfig = SampleConfig(), object_name
         if rng.uniform() < config.box_fraction:
             h = (rng.uniform(0.02, 0.05), rng.uniform(0.02, 0.05), rng.uniform(0.02, 0.06))
             yaw = rng.uniform(-np.pi, np.pi)
-            pose = np.array([xy[0], xy[1], table.height + h[2], np.cos(yaw / 2), 0, 0, np.sin(yaw / 2)])
+            pose = np.array(
+                [xy[0], xy[1], table.height + h[2], np.cos(yaw / 2), 0, 0, np.sin(yaw / 2)]
+            )
             item = Clutter(pose=pose, half_size=h, source={"box": list(h)})
         else:
             cname = names[int(rng.integers(len(names)))]

@@ -16,7 +16,9 @@ class RenderError(ReorientError):
     """No OpenGL context could be made (install libosmesa6, or set MUJOCO_GL=egl on a GPU)."""
 
 
-def render_png(model, data, path: str | Path, width: int = 960, height: int = 720, camera: str = "overview") -> Path:
+def render_png(
+    model, data, path: str | Path, width: int = 960, height: int = 720, camera: str = "overview"
+) -> Path:
     """Render ``data``'s state from ``camera`` and save it as a PNG.
 
     Args:

@@ -66,9 +66,13 @@ def build_spec(problem: Problem, object_pose: np.ndarray | None = None) -> mujoc
                 rgba=[0.35, 0.45, 0.6, 1.0],
             )
         else:
-            objlib.add_object_to_spec(spec, c.obj, name, c.pose, free=False, rgba=[0.35, 0.45, 0.6, 1.0])
+            objlib.add_object_to_spec(
+                spec, c.obj, name, c.pose, free=False, rgba=[0.35, 0.45, 0.6, 1.0]
+            )
     pose = problem.start_pose if object_pose is None else object_pose
-    objlib.add_object_to_spec(spec, problem.obj, OBJECT_BODY, pose, free=True, rgba=[0.85, 0.3, 0.2, 1.0])
+    objlib.add_object_to_spec(
+        spec, problem.obj, OBJECT_BODY, pose, free=True, rgba=[0.85, 0.3, 0.2, 1.0]
+    )
     return spec
 
 
@@ -107,13 +111,16 @@ class Scene:
         bodies = m.geom_bodyid
         self.object_geoms = np.nonzero(collides & (bodies == self.object_body))[0]
         clutter_bodies = [
-            mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, f"clutter_{i}") for i in range(len(problem.clutter))
+            mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, f"clutter_{i}")
+            for i in range(len(problem.clutter))
         ]
         self.clutter_geoms = np.nonzero(collides & np.isin(bodies, clutter_bodies))[0]
         self.robot_geoms = np.asarray(robot.robot_collision_geoms(m), dtype=int)
         self.reset()
 
-    def reset(self, robot_q: np.ndarray | None = None, object_pose: np.ndarray | None = None) -> None:
+    def reset(
+        self, robot_q: np.ndarray | None = None, object_pose: np.ndarray | None = None
+    ) -> None:
         """Put the robot at ``robot_q`` (default the problem's), fingers open, object at its pose."""
         d = self.data
         mujoco.mj_resetData(self.model, d)

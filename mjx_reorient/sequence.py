@@ -28,7 +28,7 @@ import numpy as np
 
 from mjx_reorient import robot
 from mjx_reorient.collision import CollisionChecker
-from mjx_reorient.costs import FAIL_COST, path_cost, plan_metric
+from mjx_reorient.costs import FAIL_COST, path_cost, plan_metric, resample_path
 from mjx_reorient.errors import InvalidConfig
 from mjx_reorient.geometry import invert, pose_to_matrix
 from mjx_reorient.ik import IKConfig, solve_ik, tcp_pose
@@ -64,12 +64,20 @@ class SequenceConfig:
     """Settings of the IK solver."""
 
     def __post_init__(self):
-        for name in ("approach_distance", "lift_height", "retreat_distance", "cartesian_step", "max_joint_jump"):
+        for name in (
+            "approach_distance",
+            "lift_height",
+            "retreat_distance",
+            "cartesian_step",
+            "max_joint_jump",
+        ):
             v = getattr(self, name)
             if not (np.isfinite(v) and v > 0):
                 raise InvalidConfig(f"SequenceConfig.{name} must be a positive number, got {v!r}")
         if not 0 < self.max_grasp_width <= robot.MAX_OPENING:
-            raise InvalidConfig(f"SequenceConfig.max_grasp_width must be in (0, {robot.MAX_OPENING}], got {self.max_grasp_width}")
+            raise InvalidConfig(
+                f"SequenceConfig.max_grasp_width must be in (0, {robot.MAX_OPENING}], got {self.max_grasp_width}"
+            )
 
 
 @dataclass
@@ -135,13 +143,22 @@ class Sequencer:
         scene: an existing scene of the problem (built if None).
     """
 
-    def __init__(self, problem: Problem, config: SequenceConfig = SequenceConfig(), scene: Scene | None = None):
+    def __init__(
+        self,
+        problem: Problem,
+        config: SequenceConfig = SequenceConfig(),
+        scene: Scene | None = None,
+    ):
         self.problem = problem
         self.config = config
         self.scene = scene or Scene(problem)
         self.checker = CollisionChecker(self.scene)
-        self.q_start = np.asarray(problem.robot_q if problem.robot_q is not None else robot.HOME_Q, dtype=float)
+        self.q_start = np.asarray(
+            problem.robot_q if problem.robot_q is not None else robot.HOME_Q, dtype=float
+        )
         self._cache: dict = {}
+        self._ik_cache: dict = {}
+        self._state: tuple = ()
         self.n_segments_planned = 0
         self.n_transits = 0
 
@@ -149,14 +166,37 @@ class Sequencer:
 
     def _free(self, object_pose: np.ndarray) -> None:
         self.checker.release(object_pose=object_pose, finger_opening=robot.MAX_OPENING)
+        self._state = ("free", np.asarray(object_pose, dtype=float).tobytes())
 
     def _held(self, t_tcp_obj: np.ndarray, width: float, allow_table: bool) -> None:
         self.checker.set_attached(t_tcp_obj, finger_opening=width, allow_table_contact=allow_table)
+        self._state = (
+            "held",
+            np.asarray(t_tcp_obj, dtype=float).tobytes(),
+            float(width),
+            allow_table,
+        )
 
     # -------------------------------------------------------------- primitives
 
     def _ik(self, target: np.ndarray, q_seed: np.ndarray):
-        return solve_ik(self.scene, target, q_seed, self.config.ik, validity_fn=self.checker.is_valid)
+        """Collision-free IK in the checker's current state, memoised on (target, seed, state)."""
+        key = (
+            np.asarray(target, dtype=float).tobytes(),
+            np.asarray(q_seed, dtype=float).tobytes(),
+            self._state,
+        )
+        if key not in self._ik_cache:
+            self._ik_cache[key] = solve_ik(
+                self.scene, target, q_seed, self.config.ik, validity_fn=self.checker.is_valid
+            )
+        return self._ik_cache[key]
+
+    def reachable(self, object_pose: np.ndarray, t_grasp: np.ndarray) -> bool:
+        """Whether the grasp ``t_grasp`` (4, 4) of the object resting at ``object_pose`` has a
+        collision-free IK solution (the one :meth:`pick` uses)."""
+        self._free(object_pose)
+        return self._ik(t_grasp, self.q_start).success
 
     def _straight(self, q_from: np.ndarray, t_to: np.ndarray) -> np.ndarray | None:
         """Joint path (N, 7) that moves the tcp on a straight line from ``q_from``'s pose to ``t_to``.
@@ -178,7 +218,7 @@ class Sequencer:
             if not res.success or np.linalg.norm(res.q - path[-1]) > cfg.max_joint_jump:
                 return None
             path.append(res.q)
-        path = np.asarray(path)
+        path = resample_path(np.asarray(path))
         return path if self.checker.check_path(path) else None
 
     def _transit(self, q_a: np.ndarray, q_b: np.ndarray, key) -> np.ndarray | None:
@@ -186,11 +226,13 @@ class Sequencer:
         cfg = PlannerConfig(**{**self.config.planner.__dict__, "seed": seed})
         self.n_transits += 1
         res = plan_path(self.checker, q_a, q_b, cfg)
-        return res.path if res.success else None
+        return resample_path(res.path) if res.success else None
 
     # ---------------------------------------------------------------- segments
 
-    def pick(self, key, q_from: np.ndarray, object_pose: np.ndarray, t_grasp: np.ndarray, retreat: bool) -> Segment:
+    def pick(
+        self, key, q_from: np.ndarray, object_pose: np.ndarray, t_grasp: np.ndarray, retreat: bool
+    ) -> Segment:
         """Free segment: (retreat from the released object,) transit, approach, grasp.
 
         Args:
@@ -208,7 +250,9 @@ class Sequencer:
         pieces = []
         q_cur = q_from
         if retreat:
-            back = self._straight(q_cur, _translate(tcp_pose(self.scene, q_cur), local=(0, 0, -cfg.retreat_distance)))
+            back = self._straight(
+                q_cur, _translate(tcp_pose(self.scene, q_cur), local=(0, 0, -cfg.retreat_distance))
+            )
             if back is None:
                 seg = _failed("pick", "retreat after release failed", t0)
                 self._cache[key] = seg
@@ -231,13 +275,29 @@ class Sequencer:
                 else:
                     pieces += [transit, up[::-1]]
                     path = np.concatenate([pieces[0]] + [p[1:] for p in pieces[1:]])
-                    seg = Segment("pick", True, path_cost(path), path[-1], [Step.move(path, holding=False)], "", time.perf_counter() - t0)
+                    seg = Segment(
+                        "pick",
+                        True,
+                        path_cost(path),
+                        path[-1],
+                        [Step.move(path, holding=False)],
+                        "",
+                        time.perf_counter() - t0,
+                    )
         self.n_segments_planned += 1
         self._cache[key] = seg
         return seg
 
-    def place(self, key, q_grasp: np.ndarray, object_pose: np.ndarray, t_grasp: np.ndarray, width: float,
-              target_pose: np.ndarray, final_retreat: bool) -> Segment:
+    def place(
+        self,
+        key,
+        q_grasp: np.ndarray,
+        object_pose: np.ndarray,
+        t_grasp: np.ndarray,
+        width: float,
+        target_pose: np.ndarray,
+        final_retreat: bool,
+    ) -> Segment:
         """Holding segment: lift, transit, set down at ``target_pose``, release (, retreat).
 
         Args:
@@ -280,7 +340,9 @@ class Sequencer:
             q_end = path[-1]
             if final_retreat:
                 self._free(target_pose)
-                back = self._straight(q_end, _translate(t_place, local=(0, 0, -cfg.retreat_distance)))
+                back = self._straight(
+                    q_end, _translate(t_place, local=(0, 0, -cfg.retreat_distance))
+                )
                 if back is None:
                     seg = _failed("place", "retreat after the final release failed", t0)
                 else:
@@ -288,15 +350,26 @@ class Sequencer:
                     path = np.concatenate([path, back[1:]])
                     q_end = back[-1]
             if seg is None:
-                seg = Segment("place", True, path_cost(path), q_end, steps, "", time.perf_counter() - t0)
+                seg = Segment(
+                    "place", True, path_cost(path), q_end, steps, "", time.perf_counter() - t0
+                )
         self.n_segments_planned += 1
         self._cache[key] = seg
         return seg
 
     # -------------------------------------------------------------- sequences
 
-    def sequence(self, p_i: np.ndarray | None, i_pose: int, g0: int, t_g0: np.ndarray, w0: float,
-                 g_i: int | None = None, t_gi: np.ndarray | None = None, wi: float | None = None) -> SequenceResult:
+    def sequence(
+        self,
+        p_i: np.ndarray | None,
+        i_pose: int,
+        g0: int,
+        t_g0: np.ndarray,
+        w0: float,
+        g_i: int | None = None,
+        t_gi: np.ndarray | None = None,
+        wi: float | None = None,
+    ) -> SequenceResult:
         """Plan a whole sequence; ``p_i = None`` means the direct sequence (``p_I = p_T``).
 
         Args:
@@ -314,13 +387,17 @@ class Sequencer:
         segs.append(s1)
         if s1.success:
             target = pt if p_i is None else p_i
-            s2 = self.place(("place0", g0, i_pose), s1.q_end, p0, t_g0, w0, target, final_retreat=p_i is None)
+            s2 = self.place(
+                ("place0", g0, i_pose), s1.q_end, p0, t_g0, w0, target, final_retreat=p_i is None
+            )
             segs.append(s2)
             if s2.success and p_i is not None:
                 s3 = self.pick(("pick-i", g0, i_pose, g_i), s2.q_end, p_i, t_gi, retreat=True)
                 segs.append(s3)
                 if s3.success:
-                    s4 = self.place(("place-i", i_pose, g_i), s3.q_end, p_i, t_gi, wi, pt, final_retreat=True)
+                    s4 = self.place(
+                        ("place-i", i_pose, g_i), s3.q_end, p_i, t_gi, wi, pt, final_retreat=True
+                    )
                     segs.append(s4)
         n_needed = 2 if p_i is None else 4
         costs = [s.cost for s in segs] + [FAIL_COST] * (n_needed - len(segs))

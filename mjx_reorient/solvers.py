@@ -69,22 +69,36 @@ class GraspTable:
     def __init__(self, sequencer: Sequencer, max_width: float):
         self.sequencer = sequencer
         problem = sequencer.problem
-        self.grasps = grasplib.AntipodalGraspPlanner().object_grasps(problem.obj)
+        # The hand filter's margin exceeds the planner's collision padding, so a grasp it keeps
+        # is not rejected again by the padded IK validity check.
+        self.config = grasplib.GraspConfig(hand_margin=sequencer.checker.padding + 0.001)
+        self.grasps = grasplib.AntipodalGraspPlanner(self.config).object_grasps(problem.obj)
         self.usable = np.asarray(self.grasps.width) <= max_width
         self._masks: dict = {}
 
     def mask(self, key, pose: np.ndarray) -> np.ndarray:
         """(G,) bool: grasps whose hand is collision-free with the object at ``pose``."""
         if key not in self._masks:
-            ok = grasplib.collision_free_mask(self.sequencer.scene, self.sequencer.problem.obj, pose, self.grasps)
-            self._masks[key] = np.asarray(ok, dtype=bool) & self.usable
+            posed = grasplib.posed_grasps(
+                self.sequencer.problem, self.sequencer.problem.obj, pose, self.grasps, self.config
+            )
+            ok = np.zeros(len(self.grasps.width), dtype=bool)
+            ok[np.asarray(posed.index, dtype=int)] = True
+            self._masks[key] = ok & self.usable
         return self._masks[key]
 
-    def top(self, mask: np.ndarray, k: int) -> list[int]:
-        """Indices of the ``k`` best grasps (by quality) where ``mask`` holds."""
+    def top(self, mask: np.ndarray, k: int, poses=()) -> list[int]:
+        """Indices of the ``k`` best grasps (by quality) where ``mask`` holds and that are
+        kinematically reachable (collision-free IK) with the object at each of ``poses``."""
         idx = np.flatnonzero(mask)
         order = np.argsort(-np.asarray(self.grasps.quality)[idx], kind="stable")
-        return [int(i) for i in idx[order][:k]]
+        out = []
+        for g in idx[order]:
+            if all(self.sequencer.reachable(p, self.world(int(g), p)) for p in poses):
+                out.append(int(g))
+                if len(out) == k:
+                    break
+        return out
 
     def world(self, g: int, pose: np.ndarray) -> np.ndarray:
         """(4, 4) world tcp transform of grasp ``g`` with the object at ``pose``."""
@@ -100,12 +114,22 @@ def solve_es(problem: Problem, config: SolverConfig = SolverConfig()) -> Plan:
     seq_cfg = SequenceConfig(
         **{
             **config.sequence.__dict__,
-            "planner": PlannerConfig(planner=config.planner, time_limit=config.transit_time_limit, seed=config.seed),
+            "planner": PlannerConfig(
+                planner=config.planner, time_limit=config.transit_time_limit, seed=config.seed
+            ),
         }
     )
     sq = Sequencer(problem, seq_cfg)
     table = GraspTable(sq, seq_cfg.max_grasp_width)
-    cands = candidate_poses(problem.obj, problem.start_pose, problem.goal_pose, problem.table.height, m=config.m, n=config.n, seed=config.seed)
+    cands = candidate_poses(
+        problem.obj,
+        problem.start_pose,
+        problem.goal_pose,
+        problem.table.height,
+        m=config.m,
+        n=config.n,
+        seed=config.seed,
+    )
     goal_k = len(cands) - 1
     m_start = table.mask("start", problem.start_pose)
     m_goal = table.mask(goal_k, problem.goal_pose)
@@ -121,8 +145,12 @@ def solve_es(problem: Problem, config: SolverConfig = SolverConfig()) -> Plan:
             break
         pose = cands[k]
         m_pose = m_goal if k == goal_k else table.mask(k, pose)
-        g0s = table.top(m_start & m_pose, config.max_grasps)
-        gis = [None] if k == goal_k else table.top(m_pose & m_goal, config.max_grasps)
+        g0s = table.top(m_start & m_pose, config.max_grasps, (problem.start_pose, pose))
+        gis = (
+            [None]
+            if k == goal_k
+            else table.top(m_pose & m_goal, config.max_grasps, (pose, problem.goal_pose))
+        )
         for g0 in g0s:
             for gi in gis:
                 if time.perf_counter() - t0 > config.budget:
@@ -132,7 +160,16 @@ def solve_es(problem: Problem, config: SolverConfig = SolverConfig()) -> Plan:
                 if gi is None:
                     res = sq.sequence(None, k, g0, t_g0, table.width(g0))
                 else:
-                    res = sq.sequence(pose, k, g0, t_g0, table.width(g0), gi, table.world(gi, pose), table.width(gi))
+                    res = sq.sequence(
+                        pose,
+                        k,
+                        g0,
+                        t_g0,
+                        table.width(g0),
+                        gi,
+                        table.world(gi, pose),
+                        table.width(gi),
+                    )
                 n_seq += 1
                 if res.success:
                     if best is None or res.cost < best.cost:
@@ -157,8 +194,14 @@ def solve_es(problem: Problem, config: SolverConfig = SolverConfig()) -> Plan:
         "failures": reasons,
     }
     if best is None:
-        why = "time budget exhausted before any feasible sequence" if out_of_time else "no feasible sequence"
-        detail = ", ".join(f"{v}x {k}" for k, v in sorted(reasons.items(), key=lambda kv: -kv[1])[:3])
+        why = (
+            "time budget exhausted before any feasible sequence"
+            if out_of_time
+            else "no feasible sequence"
+        )
+        detail = ", ".join(
+            f"{v}x {k}" for k, v in sorted(reasons.items(), key=lambda kv: -kv[1])[:3]
+        )
         if not n_seq:
             detail = "no collision-free grasp at the start and goal poses"
         return Plan(

@@ -11,7 +11,11 @@ import mujoco
 
 def run(*args, cwd=None):
     return subprocess.run(
-        [sys.executable, "-m", "mjx_reorient.cli", *args], capture_output=True, text=True, cwd=cwd, timeout=600
+        [sys.executable, "-m", "mjx_reorient.cli", *args],
+        capture_output=True,
+        text=True,
+        cwd=cwd,
+        timeout=600,
     )
 
 
@@ -38,8 +42,16 @@ def test_sample_problem_scene_candidates(tmp_path):
 
 def test_bad_problem_one_line(tmp_path):
     bad = tmp_path / "bad.json"
-    bad.write_text(json.dumps({"format": "mjx_reorient.problem/1", "object": {"library": "box_00"},
-                               "start_pose": [0.5, 0, 0.1, 1, 0, 0, 0], "goal_pose": [0.5, 0, float("nan"), 1, 0, 0, 0]}))
+    bad.write_text(
+        json.dumps(
+            {
+                "format": "mjx_reorient.problem/1",
+                "object": {"library": "box_00"},
+                "start_pose": [0.5, 0, 0.1, 1, 0, 0, 0],
+                "goal_pose": [0.5, 0, float("nan"), 1, 0, 0, 0],
+            }
+        )
+    )
     r = run("scene", str(bad), "--out", str(tmp_path / "x.xml"))
     assert r.returncode == 2
     assert "Traceback" not in r.stderr

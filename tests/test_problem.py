@@ -77,8 +77,16 @@ def test_mesh_object_relative_path(tmp_path, problem):
         (lambda d: d.pop("goal_pose"), InvalidProblem, "goal_pose"),
         (lambda d: d.update(start_pose=[0.5, 0, 0, float("nan"), 0, 0, 0]), InvalidPose, "NaN"),
         (lambda d: d.update(start_pose=d["start_pose"][:3] + [2.0, 0, 0, 0]), InvalidPose, "norm"),
-        (lambda d: d["goal_pose"].__setitem__(2, d["goal_pose"][2] + 0.05), InvalidPose, "floating"),
-        (lambda d: d["goal_pose"].__setitem__(2, d["goal_pose"][2] - 0.05), InvalidPose, "penetrating"),
+        (
+            lambda d: d["goal_pose"].__setitem__(2, d["goal_pose"][2] + 0.05),
+            InvalidPose,
+            "floating",
+        ),
+        (
+            lambda d: d["goal_pose"].__setitem__(2, d["goal_pose"][2] - 0.05),
+            InvalidPose,
+            "penetrating",
+        ),
         (lambda d: d["goal_pose"].__setitem__(0, 3.0), InvalidPose, "not on the table"),
         (lambda d: d.update(object={"mesh": "nope.obj"}), InvalidMesh, "nope.obj"),
         (lambda d: d.update(robot_q=[0, 0, 0, 0, 0, 0, 0]), InvalidProblem, "joint4"),

@@ -38,7 +38,12 @@ def test_scene_layout(scene, problem):
 def test_start_state_has_no_penetration(scene):
     d = scene.data
     for i in range(d.ncon):
-        assert d.contact[i].dist > -1e-3, (i, d.contact[i].geom1, d.contact[i].geom2, d.contact[i].dist)
+        assert d.contact[i].dist > -1e-3, (
+            i,
+            d.contact[i].geom1,
+            d.contact[i].geom2,
+            d.contact[i].dist,
+        )
 
 
 def test_object_rests_under_physics(problem):
@@ -76,9 +81,13 @@ def test_mjx_put_model_and_forward(scene):
 
 
 def test_point_cloud(problem):
-    pc = scene_point_cloud(problem.obj, problem.start_pose, problem.table, n_object=512, n_table=256, seed=0)
+    pc = scene_point_cloud(
+        problem.obj, problem.start_pose, problem.table, n_object=512, n_table=256, seed=0
+    )
     assert pc.shape == (768, 3) and pc.dtype == np.float32
     assert np.all(np.isfinite(pc))
     assert np.allclose(pc[512:, 2], problem.table.height)
     assert pc[:512, 2].min() > problem.table.height - 2e-3
-    assert np.array_equal(pc, scene_point_cloud(problem.obj, problem.start_pose, problem.table, 512, 256, seed=0))
+    assert np.array_equal(
+        pc, scene_point_cloud(problem.obj, problem.start_pose, problem.table, 512, 256, seed=0)
+    )

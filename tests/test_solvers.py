@@ -1,0 +1,97 @@
+"""The exhaustive solver end to end: direct placement, a flip that needs a reorientation, and an
+unreachable goal. Plans must pass the kinematic check and physics execution."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+import trimesh
+
+from mjx_reorient.execution import ExecConfig, execute_plan
+from mjx_reorient.plan import check_plan, load_plan, save_plan
+from mjx_reorient.problem import load_problem
+from mjx_reorient.solvers import SolverConfig, solve_es
+
+BOX = (0.08, 0.04, 0.03)  # extents [m] of the test box: graspable across y from above
+
+
+def _problem(tmp_path, start, goal, name="p.json"):
+    mesh = tmp_path / "box.stl"
+    if not mesh.exists():
+        trimesh.creation.box(extents=BOX).export(mesh)
+    data = {
+        "format": "mjx_reorient.problem/1",
+        "object": {"mesh": "box.stl", "scale": 1.0},
+        "start_pose": start,
+        "goal_pose": goal,
+        "clutter": [{"box": [0.03, 0.03, 0.06], "pose": [0.3, 0.35, 0.06, 1, 0, 0, 0]}],
+    }
+    path = tmp_path / name
+    path.write_text(json.dumps(data))
+    return load_problem(path)
+
+
+def _yaw(a):
+    return [float(np.cos(a / 2)), 0.0, 0.0, float(np.sin(a / 2))]
+
+
+@pytest.fixture(scope="module")
+def direct(tmp_path_factory):
+    tmp = tmp_path_factory.mktemp("direct")
+    h = BOX[2] / 2
+    prob = _problem(tmp, [0.5, 0.15, h, *_yaw(0.3)], [0.5, -0.15, h, *_yaw(-0.4)])
+    plan = solve_es(prob, SolverConfig(budget=60, max_grasps=3))
+    return tmp, prob, plan
+
+
+@pytest.fixture(scope="module")
+def flip(tmp_path_factory):
+    tmp = tmp_path_factory.mktemp("flip")
+    h = BOX[2] / 2
+    # Goal: the same box upside down (180 deg about its long x axis).
+    prob = _problem(tmp, [0.5, 0.1, h, *_yaw(0.2)], [0.5, -0.15, h, 0.0, 1.0, 0.0, 0.0])
+    plan = solve_es(prob, SolverConfig(budget=120, max_grasps=3))
+    return tmp, prob, plan
+
+
+def _check_and_execute(tmp, prob, plan):
+    path = save_plan(plan, tmp / "plan.json", prob)
+    plan2, prob2 = load_plan(path)
+    report = check_plan(plan2, prob2)
+    assert report.ok, report.errors[:5]
+    res = execute_plan(plan2, prob2, ExecConfig())
+    assert res.success, res.reason
+    assert res.pos_err < 0.01 and res.rot_err < np.radians(10)
+
+
+def test_direct_placement(direct):
+    tmp, prob, plan = direct
+    assert plan.status == "solved", plan.reason
+    assert len(plan.reorientation_poses) == 0
+    kinds = [s.kind for s in plan.steps]
+    assert kinds.count("grasp") == 1 and kinds.count("release") == 1
+    assert plan.cost > 0 and plan.anytime[-1][1] == pytest.approx(plan.cost)
+    _check_and_execute(tmp, prob, plan)
+
+
+def test_flip_needs_one_reorientation(flip):
+    tmp, prob, plan = flip
+    assert plan.status == "solved", plan.reason
+    assert len(plan.reorientation_poses) == 1
+    kinds = [s.kind for s in plan.steps]
+    assert kinds.count("grasp") == 2 and kinds.count("release") == 2
+    _check_and_execute(tmp, prob, plan)
+
+
+def test_unreachable_goal_is_no_solution(tmp_path):
+    h = BOX[2] / 2
+    # The table corner, 1.1 m from the base: beyond the Panda's reach.
+    prob = _problem(tmp_path, [0.5, 0.1, h, 1, 0, 0, 0], [0.85, 0.55, h, 1, 0, 0, 0])
+    plan = solve_es(prob, SolverConfig(budget=20, max_grasps=2))
+    assert plan.status == "no_solution"
+    assert plan.reason
+    path = save_plan(plan, tmp_path / "none.json", prob)
+    plan2, prob2 = load_plan(path)
+    assert plan2.status == "no_solution" and check_plan(plan2, prob2).ok
