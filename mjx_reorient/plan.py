@@ -423,15 +423,17 @@ def plan_paths(path: str | Path) -> tuple[Path, Path, Path]:
 
 
 def _json_ready(obj):
-    """Convert numpy scalars/arrays inside ``stats`` for ``json.dumps``."""
+    """Convert numpy scalars/arrays inside ``stats`` for ``json.dumps``; NaN / inf become null."""
     if isinstance(obj, dict):
         return {str(k): _json_ready(v) for k, v in obj.items()}
     if isinstance(obj, (list, tuple)):
         return [_json_ready(v) for v in obj]
     if isinstance(obj, np.ndarray):
-        return obj.tolist()
+        return _json_ready(obj.tolist())
     if isinstance(obj, np.generic):
-        return obj.item()
+        obj = obj.item()
+    if isinstance(obj, float) and not math.isfinite(obj):
+        return None  # JSON has no NaN / inf
     return obj
 
 
