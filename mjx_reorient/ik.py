@@ -13,8 +13,13 @@ silently wrong configuration.
   ``Configuration`` is built once per model and cached.
 * ``solver="dls"`` is a damped-least-squares Newton iteration vectorized over all targets and
   seeds at once: forward kinematics and the geometric Jacobian come from Franka's DH table
-  (:mod:`mjx_reorient.robot`, which the MJCF is written from), joint limits by clipping. Only the
-  final check uses MuJoCo.
+  (:mod:`mjx_reorient.robot`, which the MJCF is written from); joint limits by clipping, and a
+  joint pinned at a limit is taken out of the step so the others make up for it. Only the final
+  check uses MuJoCo (a model whose arm differs from the DH table gets failures, not wrong
+  answers).
+* ``solver="auto"`` (default) uses mink for one target and dls for a batch: on this CPU a mink
+  iteration costs less than a dls iteration on one target, while dls on 200 targets at once is
+  about 8 times faster per target than mink one by one (``experiments/bench_ik.py``).
 
 A :class:`~mjx_reorient.scene.Scene` is solved on the robot-only model: the scene puts the
 Panda's base at the world origin, exactly as the robot model does, and the smaller model makes
@@ -23,6 +28,7 @@ each iteration cheaper.
 
 from __future__ import annotations
 
+import dataclasses
 import time
 from collections import OrderedDict
 from collections.abc import Callable
@@ -38,7 +44,7 @@ from mjx_reorient.geometry import rotation_angle
 
 __all__ = ["IKConfig", "IKResult", "solve_ik", "solve_ik_batch", "tcp_pose", "SOLVERS"]
 
-SOLVERS = ("mink", "dls")
+SOLVERS = ("auto", "mink", "dls")
 """Names of the available IK solvers."""
 
 LIMIT_TOL = 1e-9
@@ -67,8 +73,10 @@ class IKConfig:
     ``J J^T`` in ``"dls"`` (in [m^2] / [rad^2] per unit error)."""
     max_step: float = 0.5
     """``"dls"`` only: largest change of any joint per iteration in [rad]."""
-    solver: str = "dls"
-    """``"dls"`` (batched damped least squares, faster) or ``"mink"`` (QP with daqp)."""
+    solver: str = "auto"
+    """``"mink"`` (QP with daqp; faster for one target), ``"dls"`` (vectorized damped least
+    squares; about 8x faster per target in batches) or ``"auto"``: mink in :func:`solve_ik`,
+    dls in :func:`solve_ik_batch`."""
     seed: int = 0
     """Seed of the random restarts; the same seed gives the same restarts for every target."""
 
@@ -148,6 +156,7 @@ class _Context:
         if base >= 0:
             self.base[:3, :3] = self.check_data.xmat[base].reshape(3, 3)
             self.base[:3, 3] = self.check_data.xpos[base]
+        self.base_inv = np.linalg.inv(self.base)
         self._mink = None
 
     def mink_objects(self):
@@ -295,7 +304,12 @@ def _mink_run(ctx: _Context, q0: np.ndarray, target: np.ndarray, cfg: IKConfig):
         if np.linalg.norm(err[:3]) < ptol and np.linalg.norm(err[3:]) < rtol:
             it -= 1
             break
-        v = mink.solve_ik(conf, [task], cfg.dt, solver="daqp", damping=cfg.damping, limits=limits)
+        try:
+            v = mink.solve_ik(
+                conf, [task], cfg.dt, solver="daqp", damping=cfg.damping, limits=limits
+            )
+        except mink.MinkError:  # e.g. an infeasible QP at a limit: this start is over
+            break
         v[np.setdiff1d(np.arange(ctx.model.nv), ctx.arm_dof)] = 0.0  # fingers etc. stay put
         conf.integrate_inplace(v, cfg.dt)
     q = np.clip(conf.q[ctx.arm_qpos].copy(), ctx.lower, ctx.upper)
@@ -306,36 +320,54 @@ def _mink_run(ctx: _Context, q0: np.ndarray, target: np.ndarray, cfg: IKConfig):
 # Batched damped least squares on the DH chain
 
 
+def _dh_fixed() -> tuple[np.ndarray, np.ndarray]:
+    """Per-joint constant factors ``RotX(alpha) TransX(a)`` (7, 4, 4) and the tool (4, 4)."""
+    fixed = np.zeros((7, 4, 4))
+    for i in range(7):
+        ca, sa = np.cos(robot.DH_ALPHA[i]), np.sin(robot.DH_ALPHA[i])
+        fixed[i] = [[1, 0, 0, robot.DH_A[i]], [0, ca, -sa, 0], [0, sa, ca, 0], [0, 0, 0, 1.0]]
+    cy, sy = np.cos(robot.HAND_YAW), np.sin(robot.HAND_YAW)
+    reach = robot.FLANGE_OFFSET + robot.TCP_OFFSET
+    tool = np.array([[cy, -sy, 0, 0], [sy, cy, 0, 0], [0, 0, 1, reach], [0, 0, 0, 1.0]])
+    return fixed, tool
+
+
+_DH_FIXED, _DH_TOOL = _dh_fixed()
+
+
 def _dh_chain(q: np.ndarray):
     """tcp transforms (N, 4, 4), joint axes (N, 7, 3) and points on them (N, 7, 3), base frame."""
     n = q.shape[0]
-    t = np.broadcast_to(np.eye(4), (n, 4, 4)).copy()
+    t = np.broadcast_to(np.eye(4), (n, 4, 4))
     axes = np.empty((n, 7, 3))
     points = np.empty((n, 7, 3))
     c, s = np.cos(q), np.sin(q)
     for i in range(7):
-        ca, sa = np.cos(robot.DH_ALPHA[i]), np.sin(robot.DH_ALPHA[i])
-        fixed = np.array(
-            [[1, 0, 0, robot.DH_A[i]], [0, ca, -sa, 0], [0, sa, ca, 0], [0, 0, 0, 1.0]]
-        )
-        joint = np.zeros((n, 4, 4))
-        joint[:, 0, 0], joint[:, 0, 1] = c[:, i], -s[:, i]
-        joint[:, 1, 0], joint[:, 1, 1] = s[:, i], c[:, i]
-        joint[:, 2, 2], joint[:, 3, 3] = 1.0, 1.0
-        joint[:, 2, 3] = robot.DH_D[i]
-        t = t @ fixed @ joint
+        t = t @ _DH_FIXED[i]
         axes[:, i] = t[:, :3, 2]
+        # Right-multiply by RotZ(q_i) TransZ(d_i) column by column.
+        c0, c1 = t[:, :, 0].copy(), t[:, :, 1]
+        ci, si = c[:, i, None], s[:, i, None]
+        t[:, :, 0] = ci * c0 + si * c1
+        t[:, :, 1] = ci * c1 - si * c0
+        t[:, :, 3] += robot.DH_D[i] * t[:, :, 2]
         points[:, i] = t[:, :3, 3]
-    cy, sy = np.cos(robot.HAND_YAW), np.sin(robot.HAND_YAW)
-    tool = np.array(
-        [
-            [cy, -sy, 0, 0],
-            [sy, cy, 0, 0],
-            [0, 0, 1, robot.FLANGE_OFFSET + robot.TCP_OFFSET],
-            [0, 0, 0, 1.0],
-        ]
-    )
-    return t @ tool, axes, points
+    return t @ _DH_TOOL, axes, points
+
+
+def _rotvec(r: np.ndarray) -> np.ndarray:
+    """Rotation vectors (log map) of rotation matrices (N, 3, 3) -> (N, 3)."""
+    cos = np.clip((np.trace(r, axis1=1, axis2=2) - 1.0) / 2.0, -1.0, 1.0)
+    ang = np.arccos(cos)
+    v = np.stack([r[:, 2, 1] - r[:, 1, 2], r[:, 0, 2] - r[:, 2, 0], r[:, 1, 0] - r[:, 0, 1]], 1)
+    sin = np.sin(ang)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        scale = np.where(ang < 1e-6, 0.5, ang / (2.0 * sin))
+    out = scale[:, None] * v
+    near_pi = ang > np.pi - 1e-3  # the skew part vanishes there; scipy handles it exactly
+    if np.any(near_pi):
+        out[near_pi] = Rotation.from_matrix(r[near_pi]).as_rotvec()
+    return out
 
 
 def _dls_step(jac: np.ndarray, e: np.ndarray, lam: np.ndarray) -> np.ndarray:
@@ -349,7 +381,7 @@ def _dls_run(ctx: _Context, q0: np.ndarray, targets: np.ndarray, cfg: IKConfig):
 
     Returns final configurations (N, 7) and iterations used per row (N,).
     """
-    tgt = np.linalg.inv(ctx.base) @ targets  # into the DH base frame
+    tgt = ctx.base_inv @ targets  # into the DH base frame
     q = q0.copy()
     n = q.shape[0]
     iters = np.zeros(n, dtype=int)
@@ -360,7 +392,7 @@ def _dls_run(ctx: _Context, q0: np.ndarray, targets: np.ndarray, cfg: IKConfig):
         t, axes, points = _dh_chain(q[active])
         tg = tgt[active]
         e_pos = tg[:, :3, 3] - t[:, :3, 3]
-        e_rot = Rotation.from_matrix(tg[:, :3, :3] @ np.swapaxes(t[:, :3, :3], 1, 2)).as_rotvec()
+        e_rot = _rotvec(tg[:, :3, :3] @ np.swapaxes(t[:, :3, :3], 1, 2))
         done = (np.linalg.norm(e_pos, axis=1) < ptol) & (np.linalg.norm(e_rot, axis=1) < rtol)
         keep = ~done & (iters[active] < cfg.max_iters)
         if not np.any(keep):
@@ -424,6 +456,8 @@ def solve_ik(
         )
     if cfg.solver == "dls":
         return solve_ik_batch(model_or_scene, target[None], q_init, cfg, validity_fn)[0]
+    if cfg.solver == "auto":
+        cfg = dataclasses.replace(cfg, solver="mink")
     t0 = time.perf_counter()
     ctx = _context(model_or_scene)
     q_init = robot.HOME_Q if q_init is None else _check_q(q_init, "q_init")
@@ -479,6 +513,7 @@ def solve_ik_batch(
         )
     if cfg.solver == "mink":
         return [solve_ik(model_or_scene, tg[i], qi[i], cfg, validity_fn) for i in range(b)]
+    cfg = dataclasses.replace(cfg, solver="dls")
     t0 = time.perf_counter()
     ctx = _context(model_or_scene)
     starts = np.stack([_starts(ctx, qi[i], cfg) for i in range(b)])  # (B, 1 + S, 7)

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import xml.etree.ElementTree as ET
 
 import mujoco
@@ -12,7 +13,7 @@ import trimesh
 from mjx_reorient import grasps, objects, placements, robot
 from mjx_reorient.errors import InvalidConfig, InvalidPose
 from mjx_reorient.geometry import invert, matrix_to_pose, pose_to_matrix
-from mjx_reorient.problem import Problem, Table
+from mjx_reorient.problem import Clutter, Problem, Table
 
 CFG = grasps.GraspConfig()
 
@@ -79,7 +80,11 @@ def test_fingers_cover_the_contacts():
 
 
 def _independent_hand_model(problem: Problem, obj, pose):
-    """Hand of panda.xml (parsed with ElementTree) on a free joint, plus table and object."""
+    """Hand of panda.xml (parsed with ElementTree) on a free joint, plus table, clutter, object.
+
+    Clutter pieces become convex mesh geoms from :meth:`Clutter.hull_vertices`, so nothing here
+    shares code with the planner's checker.
+    """
     root = ET.parse(robot.PANDA_XML).getroot()
     hand = next(b for b in root.iter("body") if b.get("name") == "hand")
     hand.attrib.pop("pos", None)
@@ -98,26 +103,28 @@ def _independent_hand_model(problem: Problem, obj, pose):
         size=[t.half_size[0], t.half_size[1], t.thickness / 2],
         pos=[t.center[0], t.center[1], t.height - t.thickness / 2],
     )
+    for i, c in enumerate(problem.clutter):
+        for k, verts in enumerate(c.hull_vertices()):
+            mesh = spec.add_mesh(name=f"clutter{i}_{k}")
+            mesh.uservert = np.asarray(verts, float).reshape(-1).tolist()
+            spec.worldbody.add_geom(
+                name=f"clutter{i}_{k}", type=mujoco.mjtGeom.mjGEOM_MESH, meshname=mesh.name
+            )
     objects.add_object_to_spec(spec, obj, "obj", pose, free=False, visual=False)
     return spec.compile()
 
 
-def test_posed_grasps_never_touch_table_or_object():
-    obj = objects.load_library_object("box_04")
-    pose = _resting_pose(obj)
-    problem = _problem(obj, pose)
-    gs = grasps.AntipodalGraspPlanner().object_grasps(obj)
-    posed = grasps.posed_grasps(problem, obj, pose, gs)
-    assert 0 < len(posed) < len(gs)  # some grasps (e.g. from below) must go
-    assert np.allclose(posed.tcp, pose_to_matrix(pose) @ gs.tcp[posed.index])
+def _assert_hand_free(problem: Problem, obj, pose, posed) -> None:
+    """Put the hand at every posed grasp (fingers at width / 2 + clearance) and look for contact."""
     m = _independent_hand_model(problem, obj, pose)
     d = mujoco.MjData(m)
-    table = m.geom("table").id
-    obj_geoms = {m.geom(f"obj_col{k}").id for k in range(len(obj.hulls))}
     site = m.site("tcp").id
     fingers = [m.joint(n).qposadr[0] for n in robot.FINGER_JOINTS]
-    hand_boxes = [g for g in range(m.ngeom) if m.geom_group[g] == 3 and m.geom_bodyid[g] != 0]
-    hand_boxes = [g for g in hand_boxes if g not in obj_geoms]
+    hand_bodies = {m.body(n).id for n in ("hand", "left_finger", "right_finger")}
+    hand_boxes = [
+        g for g in range(m.ngeom) if m.geom_group[g] == 3 and m.geom_bodyid[g] in hand_bodies
+    ]
+    assert len(hand_boxes) == 3
     for i in range(len(posed)):
         d.qpos[:7] = [0, 0, 0, 1, 0, 0, 0]
         d.qpos[fingers] = posed.width[i] / 2 + CFG.clearance
@@ -129,14 +136,49 @@ def test_posed_grasps_never_touch_table_or_object():
         mujoco.mj_forward(m, d)
         assert np.allclose(d.site_xpos[site], posed.tcp[i][:3, 3], atol=1e-9)
         for c in d.contact[: d.ncon]:
-            pair = {int(c.geom1), int(c.geom2)}
-            assert not (table in pair and c.dist < 0), f"grasp {i} penetrates the table"
-            assert not (pair & obj_geoms and c.dist < 0), f"grasp {i} penetrates the object"
+            g1, g2 = int(c.geom1), int(c.geom2)
+            hand_pair = (g1 in hand_boxes) != (g2 in hand_boxes)
+            assert not (hand_pair and c.dist < 0), (
+                f"grasp {i}: hand penetrates {m.geom(g2 if g1 in hand_boxes else g1).name}"
+            )
         # Geometric check without MuJoCo's collision: every box corner of the hand above the table.
         for g in hand_boxes:
             corners = np.array([[sx, sy, sz] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)])
             world = (corners * m.geom_size[g]) @ d.geom_xmat[g].reshape(3, 3).T + d.geom_xpos[g]
             assert world[:, 2].min() >= problem.table.height - 1e-9
+
+
+def test_posed_grasps_never_touch_table_or_object():
+    obj = objects.load_library_object("box_04")
+    pose = _resting_pose(obj)
+    problem = _problem(obj, pose)
+    gs = grasps.AntipodalGraspPlanner().object_grasps(obj)
+    posed = grasps.posed_grasps(problem, obj, pose, gs)
+    assert 0 < len(posed) < len(gs)  # some grasps (e.g. from below) must go
+    assert np.allclose(posed.tcp, pose_to_matrix(pose) @ gs.tcp[posed.index])
+    assert np.all(np.diff(posed.quality) <= 1e-12)
+    _assert_hand_free(problem, obj, pose, posed)
+
+
+def test_posed_grasps_avoid_clutter():
+    obj = objects.load_library_object("box_05")  # a 4.3 cm cube
+    pose = _resting_pose(obj, yaw=0.0)
+    wall = Clutter(
+        pose=np.array([pose[0] + 0.045, pose[1], 0.06, 1, 0, 0, 0]), half_size=(0.01, 0.08, 0.06)
+    )
+    bare = _problem(obj, pose)
+    cluttered = dataclasses.replace(bare, clutter=(wall,))
+    gs = grasps.object_grasps(obj)
+    free = grasps.posed_grasps(bare, obj, pose, gs)
+    near_wall = grasps.posed_grasps(cluttered, obj, pose, gs)
+    assert 0 < len(near_wall) < len(free)
+    assert set(near_wall.index) <= set(free.index)
+    _assert_hand_free(cluttered, obj, pose, near_wall)
+    # A scene gives the same answer as its problem.
+    from mjx_reorient.scene import Scene
+
+    via_scene = grasps.posed_grasps(Scene(cluttered), None, pose, gs)
+    assert np.array_equal(via_scene.index, near_wall.index)
 
 
 def test_flat_box_has_grasps_from_above():

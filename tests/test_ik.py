@@ -90,7 +90,7 @@ def test_validity_fn_rejects_and_next_seed_is_tried(model):
 
 def test_batch_equals_single_and_deterministic(model):
     _, targets = _random_targets(6, seed=8)
-    cfg = ik.IKConfig(n_seeds=4)
+    cfg = ik.IKConfig(n_seeds=4, solver="dls")
     batch = ik.solve_ik_batch(model, targets, robot.HOME_Q, cfg)
     again = ik.solve_ik_batch(model, targets, robot.HOME_Q, cfg)
     for i, (a, b) in enumerate(zip(batch, again, strict=True)):
