@@ -2,8 +2,9 @@
 
 Every collision check goes through ONE batched function ``check_fn(Q, active) -> collides``
 (``Q`` (N, 7) arm configurations in [rad], ``active`` (N,) bool, result (N,) bool, True = in
-collision; rows with ``active == False`` are padding and must come back False). Two backends
-build it:
+collision; rows with ``active == False`` are padding and must come back False), a
+:class:`CheckFn` whose parameters (a scene index, kernel arrays) are an argument of the jitted
+planner. Two backends build it:
 
 * :func:`mujoco_check_fn` (CPU): MuJoCo C through ``jax.pure_callback`` into
   ``CollisionChecker.is_valid_batch``; only the active rows are checked, so padding is free.
@@ -44,7 +45,7 @@ import math
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import NamedTuple
+from typing import Any, NamedTuple
 
 import jax
 import jax.numpy as jnp
@@ -63,12 +64,37 @@ __all__ = [
     "mujoco_check_fn",
     "kernel_check_fn",
     "make_check_fn",
+    "resolve_backend",
+    "check_segments",
+    "check_edges_packed",
     "dense_path_valid",
     "path_lengths_and_costs",
 ]
 
-CheckFn = Callable[[jax.Array, jax.Array], jax.Array]
-"""``check_fn(Q (N, 7) float32, active (N,) bool) -> (N,) bool``, True = in collision."""
+
+class CheckFn(NamedTuple):
+    """The one batched collision checker: ``fn(params, Q, active) -> collides``.
+
+    ``Q`` (N, 7) float32 arm configurations in [rad], ``active`` (N,) bool (False rows are padding
+    and come back False), result (N,) bool, True = in collision. ``params`` is a pytree handed to
+    the jitted planner as an argument, so another scene of the same shapes (a scene index on the
+    CPU backend, kernel arrays on the GPU) reuses the compiled planner.
+    """
+
+    fn: Callable
+    """``fn(params, Q, active) -> (N,) bool``; jittable."""
+    params: Any
+    """Pytree of arrays passed to ``fn``."""
+    backend: str = "custom"
+    """``"cpu"`` (MuJoCo C), ``"gpu"`` (sphere kernel) or ``"custom"``."""
+
+    def __call__(self, q, active):
+        return self.fn(self.params, q, active)
+
+    @staticmethod
+    def from_function(f: Callable) -> CheckFn:
+        """Wrap a jittable ``f(Q, active) -> collides`` without parameters."""
+        return CheckFn(lambda _p, q, a: f(q, a), jnp.zeros((), jnp.int32))
 
 
 class Status:
@@ -208,32 +234,35 @@ class BatchedPlanResult:
 # Collision-check backends
 
 
-def mujoco_check_fn(checker) -> CheckFn:
+def mujoco_check_fn(checkers) -> CheckFn:
     """The CPU backend: MuJoCo C through ``jax.pure_callback``.
 
     Args:
-        checker: an object with ``is_valid_batch(Q (M, 7) float64) -> (M,) bool`` (True = free),
-            e.g. ``mjx_reorient.collision.CollisionChecker``.
+        checkers: one object, or a list of them, with ``is_valid_batch(Q (M, 7) float64) -> (M,)
+            bool`` (True = free), e.g. ``mjx_reorient.collision.CollisionChecker``. ``params`` is
+            the index of the checker to use (0 by default; pass another to ``plan``).
 
     Returns:
-        A :data:`CheckFn`; only rows with ``active`` set reach MuJoCo.
+        A :class:`CheckFn`; only rows with ``active`` set reach MuJoCo.
     """
+    checkers = list(checkers) if isinstance(checkers, (list, tuple)) else [checkers]
 
-    def host(q, active):
+    def host(index, q, active):
         q = np.asarray(q)
         active = np.asarray(active, dtype=bool)
         out = np.zeros(len(q), dtype=bool)
         idx = np.flatnonzero(active)
         if len(idx):
+            checker = checkers[int(index)]
             valid = np.asarray(checker.is_valid_batch(q[idx].astype(np.float64)), dtype=bool)
             out[idx] = ~valid
         return out
 
-    def check_fn(q, active):
+    def fn(index, q, active):
         shape = jax.ShapeDtypeStruct((q.shape[0],), jnp.bool_)
-        return jax.pure_callback(host, shape, q, active, vmap_method="sequential")
+        return jax.pure_callback(host, shape, index, q, active, vmap_method="sequential")
 
-    return check_fn
+    return CheckFn(fn, jnp.zeros((), jnp.int32), "cpu")
 
 
 def kernel_check_fn(
@@ -249,11 +278,11 @@ def kernel_check_fn(
         block: most rows evaluated at once (bounds memory); larger calls are split with ``lax.map``.
 
     Returns:
-        A :data:`CheckFn`.
+        A :class:`CheckFn` whose ``params`` are the kernel's arrays.
     """
-    one = jax.vmap(lambda q: check_config(params, q, finger, None)[0])
 
-    def check_fn(q, active):
+    def fn(p, q, active):
+        one = jax.vmap(lambda x: check_config(p, x, finger, None)[0])
         n = q.shape[0]
         if n <= block:
             return one(q) & active
@@ -263,31 +292,53 @@ def kernel_check_fn(
         out = jax.lax.map(one, qp.reshape(nb, block, q.shape[1])).reshape(-1)[:n]
         return out & active
 
-    return check_fn
+    return CheckFn(fn, params, "gpu")
 
 
-def make_check_fn(
-    scene, backend: str = "auto", finger: float = FINGER_MAX, **checker_kwargs
-) -> CheckFn:
-    """Build the collision backend for ``scene``: ``"cpu"`` (MuJoCo C), ``"gpu"`` (sphere kernel).
-
-    ``"auto"`` picks ``"gpu"`` when ``jax.default_backend()`` is a GPU, else ``"cpu"``.
+def resolve_backend(backend: str = "auto") -> str:
+    """``"cpu"`` or ``"gpu"``; ``"auto"`` is ``"gpu"`` when ``jax.default_backend()`` is a GPU.
 
     Raises:
         InvalidConfig: an unknown backend name.
     """
     if backend == "auto":
-        backend = "gpu" if jax.default_backend() in ("gpu", "cuda", "rocm") else "cpu"
+        return "gpu" if jax.default_backend() in ("gpu", "cuda", "rocm") else "cpu"
+    if backend not in ("cpu", "gpu"):
+        raise InvalidConfig(f"backend: {backend!r} not known; valid backends: 'auto', 'cpu', 'gpu'")
+    return backend
+
+
+def make_check_fn(
+    scene,
+    backend: str = "auto",
+    padding: float | None = None,
+    finger: float = FINGER_MAX,
+) -> CheckFn:
+    """Build the collision backend for ``scene``: ``"cpu"`` (MuJoCo C), ``"gpu"`` (sphere kernel).
+
+    Args:
+        scene: the :class:`~mjx_reorient.scene.Scene`; the object rests where ``scene.data`` has
+            it and counts as an obstacle.
+        backend: ``"cpu"``, ``"gpu"`` or ``"auto"`` (:func:`resolve_backend`).
+        padding: safety padding in [m]; default: each backend's own default.
+        finger: opening of each finger in [m] (both backends), fingers open by default.
+
+    Raises:
+        InvalidConfig: an unknown backend name.
+    """
+    backend = resolve_backend(backend)
     if backend == "cpu":
-        from mjx_reorient.collision import CollisionChecker
+        from mjx_reorient import collision
 
-        return mujoco_check_fn(CollisionChecker(scene, **checker_kwargs))
-    if backend == "gpu":
-        from mjx_reorient import collision_mjx
+        pad = collision.DEFAULT_PADDING if padding is None else padding
+        return mujoco_check_fn(
+            collision.CollisionChecker(scene, padding=pad, finger_opening=2 * finger)
+        )
+    from mjx_reorient import collision_mjx
 
-        params = collision_mjx.make_sphere_kernel(scene, **checker_kwargs)
-        return kernel_check_fn(collision_mjx.check_config, params, finger)
-    raise InvalidConfig(f"backend: {backend!r} not known; valid backends: 'auto', 'cpu', 'gpu'")
+    kw = {} if padding is None else {"padding": padding}
+    params = collision_mjx.make_sphere_kernel(scene, **kw)
+    return kernel_check_fn(collision_mjx.check_config, params, finger)
 
 
 # ----------------------------------------------------------------------------------------------
@@ -826,7 +877,8 @@ class BatchedPlanner:
     """Plans many (q_start, q_goal) queries at once; see the module docstring.
 
     Args:
-        check_fn: the batched collision checker (:func:`mujoco_check_fn`, :func:`kernel_check_fn`).
+        check_fn: the batched collision checker, a :class:`CheckFn` (:func:`mujoco_check_fn`,
+            :func:`kernel_check_fn`) or a plain jittable ``f(Q, active) -> collides``.
         config: planner settings.
         lower, upper: (7,) joint limits in [rad] for sampling; the Panda's by default.
 
@@ -841,6 +893,8 @@ class BatchedPlanner:
         lower: np.ndarray = JOINT_LOWER,
         upper: np.ndarray = JOINT_UPPER,
     ):
+        if not isinstance(check_fn, CheckFn):
+            check_fn = CheckFn.from_function(check_fn)
         if not isinstance(config, BatchedPlannerConfig):
             raise InvalidConfig(
                 f"config: expected a BatchedPlannerConfig, got {type(config).__name__}"
@@ -852,22 +906,32 @@ class BatchedPlanner:
         if self.lower.shape != (7,) or self.upper.shape != (7,) or np.any(self.upper <= self.lower):
             raise InvalidConfig("lower/upper: expected (7,) joint limits with upper > lower")
         cfg = config
+        fn = check_fn.fn
         lo, hi = jnp.asarray(self.lower), jnp.asarray(self.upper)
+
+        def bound(params):
+            return lambda q, a: fn(params, q, a)
+
         self._fns = {
-            "straight": jax.jit(lambda s, g, v, f: _straight_stage(check_fn, cfg, s, g, v, f)),
+            "straight": jax.jit(
+                lambda prm, s, g, v, f: _straight_stage(bound(prm), cfg, s, g, v, f)
+            ),
             "rrt": jax.jit(
-                lambda s, g, o, n, ids, k: _rrt_stage(check_fn, cfg, lo, hi, s, g, o, n, ids, k)
+                lambda prm, s, g, o, n, ids, k: _rrt_stage(
+                    bound(prm), cfg, lo, hi, s, g, o, n, ids, k
+                )
             ),
             "shortcut": jax.jit(
-                lambda p, n, need, ids, k: _shortcut_stage(check_fn, cfg, p, n, need, ids, k)
+                lambda prm, p, n, need, ids, k: _shortcut_stage(bound(prm), cfg, p, n, need, ids, k)
             ),
-            "validate": jax.jit(lambda p, n, ok: _validate_stage(check_fn, cfg, p, n, ok)),
+            "validate": jax.jit(lambda prm, p, n, ok: _validate_stage(bound(prm), cfg, p, n, ok)),
         }
         self._compiled: dict = {}
         self.compile_s = 0.0
 
     def _call(self, name: str, *args):
-        sig = (name,) + tuple((a.shape, a.dtype) for a in args)
+        leaves, treedef = jax.tree_util.tree_flatten(args)
+        sig = (name, treedef, tuple((np.shape(x), np.result_type(x)) for x in leaves))
         fn = self._compiled.get(sig)
         compile_s = 0.0
         if fn is None:
@@ -884,6 +948,7 @@ class BatchedPlanner:
         q_goal: np.ndarray,
         seed: int = 0,
         query_ids: np.ndarray | None = None,
+        params=None,
     ) -> BatchedPlanResult:
         """Plan every query ``q_start[i] -> q_goal[i]``.
 
@@ -893,6 +958,8 @@ class BatchedPlanner:
             seed: base seed of the planner's PRNG key.
             query_ids: (N,) non-negative ints naming each query's random stream (default 0..N-1);
                 the same id, seed and query always give the same result.
+            params: the checker's parameters for this call (e.g. another scene's index or kernel
+                arrays); default ``check_fn.params``.
 
         Returns:
             A :class:`BatchedPlanResult` with N rows.
@@ -909,6 +976,7 @@ class BatchedPlanner:
                 f"query_ids: expected {n} integers in [0, 2**31), got shape {ids.shape}"
             )
         key = np.asarray(jax.random.key_data(jax.random.key(int(seed))))
+        prm = self.check_fn.params if params is None else params
         timing = dict(
             straight_s=0.0, rrt_s=0.0, shortcut_s=0.0, validate_s=0.0, host_s=0.0, compile_s=0.0
         )
@@ -928,7 +996,7 @@ class BatchedPlanner:
             k = np.asarray(
                 jax.random.key_data(jax.random.fold_in(jax.random.wrap_key_data(key), attempt))
             )
-            out = self._plan_once(qs[todo], qg[todo], ids[todo], force[todo], k, timing)
+            out = self._plan_once(prm, qs[todo], qg[todo], ids[todo], force[todo], k, timing)
             ok, st, it, p, ln = out
             iterations[todo] += it
             status[todo] = st
@@ -990,7 +1058,7 @@ class BatchedPlanner:
             )
         return out
 
-    def _plan_once(self, qs, qg, ids, force, key, timing):
+    def _plan_once(self, prm, qs, qg, ids, force, key, timing):
         """One attempt of all four stages on the device; returns host arrays."""
         n = len(qs)
         nq = _bucket(n, self.config.batch_size)
@@ -1008,7 +1076,7 @@ class BatchedPlanner:
         key = jnp.asarray(key)
 
         t0 = time.perf_counter()
-        (endpoint_bad, line_free), c = self._call("straight", s, g, valid_d, f)
+        (endpoint_bad, line_free), c = self._call("straight", prm, s, g, valid_d, f)
         endpoint_bad.block_until_ready()
         timing["compile_s"] += c
         timing["straight_s"] += time.perf_counter() - t0 - c
@@ -1017,7 +1085,7 @@ class BatchedPlanner:
         order = jnp.argsort(~need, stable=True).astype(jnp.int32)
         n_rrt = jnp.sum(need).astype(jnp.int32)
         t0 = time.perf_counter()
-        (paths, lengths, iters, solved), c = self._call("rrt", s, g, order, n_rrt, kid_d, key)
+        (paths, lengths, iters, solved), c = self._call("rrt", prm, s, g, order, n_rrt, kid_d, key)
         solved.block_until_ready()
         timing["compile_s"] += c
         timing["rrt_s"] += time.perf_counter() - t0 - c
@@ -1027,14 +1095,14 @@ class BatchedPlanner:
         paths = jnp.where(line_free[:, None, None], line_path, paths)
         lengths = jnp.where(line_free, 2, lengths)
         t0 = time.perf_counter()
-        (paths, lengths), c = self._call("shortcut", paths, lengths, solved & need, kid_d, key)
+        (paths, lengths), c = self._call("shortcut", prm, paths, lengths, solved & need, kid_d, key)
         lengths.block_until_ready()
         timing["compile_s"] += c
         timing["shortcut_s"] += time.perf_counter() - t0 - c
 
         found = line_free | (solved & need)
         t0 = time.perf_counter()
-        valid_path, c = self._call("validate", paths, lengths, solved & need)
+        valid_path, c = self._call("validate", prm, paths, lengths, solved & need)
         valid_path = valid_path | line_free
         valid_path.block_until_ready()
         timing["compile_s"] += c
