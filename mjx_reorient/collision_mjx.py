@@ -30,7 +30,8 @@ from __future__ import annotations
 
 import copy
 import math
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
+from dataclasses import asdict, dataclass
 
 import jax
 import jax.numpy as jnp
@@ -48,6 +49,8 @@ __all__ = [
     "FAR",
     "HAND_BODIES",
     "SphereModel",
+    "KernelSizes",
+    "DEFAULT_SIZES",
     "ContactModel",
     "checked_geom_pairs",
     "capsule_spheres",
@@ -59,6 +62,11 @@ __all__ = [
     "make_contact_model",
     "mjx_contact_check",
     "ReferenceChecker",
+    "Agreement",
+    "agreement",
+    "sample_configs",
+    "boundary_configs",
+    "CONFIG_KINDS",
 ]
 
 FAR = 1.0e3
@@ -196,23 +204,42 @@ def _mesh_vertices(model: mujoco.MjModel, g: int) -> np.ndarray:
 
 
 def _pad_polytopes(
-    planes: list[np.ndarray], verts: list[np.ndarray]
-) -> tuple[np.ndarray, np.ndarray]:
-    """Stack polytopes into (N, Pmax, 4) planes and (N, Vmax, 3) vertices.
+    planes: list[np.ndarray],
+    verts: list[np.ndarray],
+    n: int | None,
+    pmax: int | None,
+    vmax: int | None,
+    what: str,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Stack polytopes into (N, Pmax, 4) planes, (N, Vmax, 3) vertices and an (N,) validity mask.
 
     Missing planes are ``[0, 0, 0, FAR]`` (value ``-FAR``, never the max); missing vertices repeat
-    the first vertex (never change a min or max).
+    the first vertex (never change a min or max); missing polytopes are tiny and far away.
     """
-    pmax = max(len(p) for p in planes)
-    vmax = max(len(v) for v in verts)
-    P = np.zeros((len(planes), pmax, 4))
+    valid = [True] * len(planes)
+    n_need = len(planes)
+    n = max(n_need, 1) if n is None else n
+    if n_need > n:
+        raise InvalidConfig(f"{what}: {n_need} convex pieces exceed the padded size {n}")
+    while len(planes) < n:
+        p, v = _far_polytope()
+        planes, verts, valid = planes + [p], verts + [v], valid + [False]
+    p_need, v_need = max(len(p) for p in planes), max(len(v) for v in verts)
+    pmax = p_need if pmax is None else pmax
+    vmax = v_need if vmax is None else vmax
+    if p_need > pmax or v_need > vmax:
+        raise InvalidConfig(
+            f"{what}: a piece with {p_need} planes / {v_need} vertices exceeds the padded size "
+            f"{pmax} / {vmax}"
+        )
+    P = np.zeros((n, pmax, 4))
     P[:, :, 3] = FAR
-    V = np.zeros((len(verts), vmax, 3))
+    V = np.zeros((n, vmax, 3))
     for i, (p, v) in enumerate(zip(planes, verts, strict=True)):
         P[i, : len(p)] = p
         V[i] = v[0]
         V[i, : len(v)] = v
-    return P, V
+    return P, V, np.asarray(valid)
 
 
 def _far_polytope() -> tuple[np.ndarray, np.ndarray]:
@@ -223,6 +250,43 @@ def _far_polytope() -> tuple[np.ndarray, np.ndarray]:
 
 # ---------------------------------------------------------------------------------------------
 # The kernel's parameters
+
+
+@dataclass(frozen=True)
+class KernelSizes:
+    """Padded array sizes of a :class:`SphereModel`; ``None`` = just what the scene needs.
+
+    Kernels of different scenes built with the same sizes have the same array shapes, so one
+    compiled function serves them all (no re-tracing when the problem changes).
+    """
+
+    n_boxes: int | None = None
+    """Obstacle boxes (the table and box clutter)."""
+    n_polytopes: int | None = None
+    """Static obstacle convex pieces (mesh clutter)."""
+    n_planes: int | None = None
+    """Supporting planes per obstacle piece."""
+    n_vertices: int | None = None
+    """Vertices per obstacle piece."""
+    n_object_pieces: int | None = None
+    """Convex pieces of the object."""
+    n_object_planes: int | None = None
+    """Supporting planes per object piece."""
+    n_object_vertices: int | None = None
+    """Vertices per object piece."""
+
+
+DEFAULT_SIZES = KernelSizes(
+    n_boxes=8,
+    n_polytopes=12,
+    n_planes=256,
+    n_vertices=64,
+    n_object_pieces=4,
+    n_object_planes=256,
+    n_object_vertices=64,
+)
+"""Sizes that fit every library scene with up to 7 clutter items of up to 4 pieces in total
+beyond the boxes; pass these to share one compiled kernel across problems."""
 
 
 @struct.dataclass
@@ -247,7 +311,10 @@ class SphereModel:
     tcp_site: jax.Array
     """() int id of the ``tcp`` site (carried objects move with it)."""
     padding: jax.Array
-    """() safety margin [m] subtracted from every distance (a pytree leaf: change it freely)."""
+    """() safety margin [m] subtracted from robot-obstacle and object distances (a pytree leaf:
+    ``params.replace(padding=...)`` changes it without re-tracing)."""
+    self_padding: jax.Array
+    """() safety margin [m] subtracted from robot self-collision distances."""
     sph_body: jax.Array
     """(S,) int body of each robot sphere."""
     sph_local: jax.Array
@@ -323,36 +390,81 @@ class SphereModel:
         return int(self.sph_radius.shape[0])
 
 
+def _robot_kinematics_model(scene) -> tuple[mujoco.MjModel, dict[int, int]]:
+    """The robot-only model the kernel runs kinematics on, and scene body id -> its body id.
+
+    Raises:
+        InvalidConfig: if a robot body is missing or the scene's robot sits elsewhere.
+    """
+    kin = robot.load_model()
+    m = scene.model
+    mapping = {}
+    for name in robot.ROBOT_BODIES:
+        a = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, name)
+        b = mujoco.mj_name2id(kin, mujoco.mjtObj.mjOBJ_BODY, name)
+        if a < 0 or b < 0:
+            raise InvalidConfig(f"robot body {name!r} missing from the scene or robot model")
+        mapping[a] = b
+    # Same joint angles, same body poses: the scene's robot is the canonical one.
+    q = 0.5 * (robot.JOINT_LOWER + robot.JOINT_UPPER) + 0.3
+    ds, dk = mujoco.MjData(m), mujoco.MjData(kin)
+    ds.qpos[:] = scene.data.qpos
+    ds.qpos[scene.arm_qpos], dk.qpos[robot.arm_qpos_ids(kin)] = q, q
+    ds.qpos[scene.finger_qpos], dk.qpos[robot.finger_qpos_ids(kin)] = 0.02, 0.02
+    mujoco.mj_kinematics(m, ds)
+    mujoco.mj_kinematics(kin, dk)
+    for a, b in mapping.items():
+        if not np.allclose(ds.xpos[a], dk.xpos[b], atol=1e-6):
+            raise InvalidConfig(
+                f"the scene's robot body {m.body(a).name!r} is not where robot.load_model() puts it"
+            )
+    return kin, mapping
+
+
 def make_sphere_kernel(
     scene,
     padding: float = 0.005,
     *,
+    self_padding: float = 0.0,
     capsule_tolerance: float = 0.001,
     max_normal_angle: float = math.radians(20.0),
     object_pose: np.ndarray | None = None,
+    sizes: KernelSizes | None = None,
 ) -> SphereModel:
     """Build the planning kernel's arrays for a scene (host side, once).
 
     Args:
         scene: a :class:`mjx_reorient.scene.Scene`; its ``data`` gives the obstacles' poses.
-        padding: safety margin [m] subtracted from every distance, >= 0.
+        padding: safety margin [m] between the robot (or the carried object) and obstacles, >= 0.
+        self_padding: safety margin [m] between robot links, >= 0. Zero by default: at joint4's
+            upper limit the model's link3 and link5 capsules come within 1-2 mm of each other,
+            so a self margin rejects a band of the joint range that MuJoCo C calls free.
         capsule_tolerance: largest excess [m] of a capsule's spheres over the capsule, > 0.
         max_normal_angle: angle step [rad] of the interpolated polytope planes, in (0, pi/2].
         object_pose: (7,) pose of the object at rest; default: where ``scene.data`` has it.
+        sizes: padded array sizes (e.g. :data:`DEFAULT_SIZES`); default: the scene's own.
+
+    Kinematics run on an MJX model of the robot alone (``robot.load_model()``), the same for
+    every scene, so with equal ``sizes`` kernels of different scenes share compiled code.
 
     Raises:
-        InvalidConfig: bad arguments, or a robot / obstacle geom type the kernel cannot model
-            (robot: capsule, sphere, box; obstacles: box, mesh).
+        InvalidConfig: bad arguments, a robot / obstacle geom type the kernel cannot model
+            (robot: capsule, sphere, box; obstacles: box, mesh), a scene larger than ``sizes``,
+            or a robot placed differently from ``robot.load_model()``.
     """
     if not (np.isfinite(padding) and padding >= 0):
         raise InvalidConfig(f"padding must be a finite number >= 0 [m], got {padding}")
+    if not (np.isfinite(self_padding) and self_padding >= 0):
+        raise InvalidConfig(f"self_padding must be a finite number >= 0 [m], got {self_padding}")
     if not (np.isfinite(capsule_tolerance) and capsule_tolerance > 0):
         raise InvalidConfig(f"capsule_tolerance must be > 0 [m], got {capsule_tolerance}")
     if not (0 < max_normal_angle <= math.pi / 2):
         raise InvalidConfig(f"max_normal_angle must be in (0, pi/2] rad, got {max_normal_angle}")
+    sizes = KernelSizes() if sizes is None else sizes
     m, d = scene.model, mujoco.MjData(scene.model)
     d.qpos[:] = scene.data.qpos
     mujoco.mj_kinematics(m, d)
+    kin, kin_body = _robot_kinematics_model(scene)
     G = mujoco.mjtGeom
     robot_geoms = [int(g) for g in scene.robot_geoms]
     object_geoms = [int(g) for g in scene.object_geoms]
@@ -368,7 +480,7 @@ def make_sphere_kernel(
     cap_geom, cap_body, cap_local, cap_radius = [], [], [], []
     for g in robot_geoms:
         pos, rot = _geom_local(m, g)
-        body = int(m.geom_bodyid[g])
+        body = kin_body[int(m.geom_bodyid[g])]
         t = int(m.geom_type[g])
         if t in (int(G.mjGEOM_CAPSULE), int(G.mjGEOM_SPHERE)):
             half = float(m.geom_size[g, 1]) if t == int(G.mjGEOM_CAPSULE) else 0.0
@@ -426,12 +538,16 @@ def make_sphere_kernel(
                 f"obstacle geom {m.geom(g).name!r} has type {G(t).name}; the kernel models box "
                 "and mesh obstacles"
             )
-    if not ob_geom:  # stand-in far away, masked off
-        ob_geom, ob_pos, ob_rot, ob_half = [-1], [np.full(3, 10 * FAR)], [np.eye(3)], [np.ones(3)]
-    if not oh_geom:
-        p, v = _far_polytope()
-        oh_geom, oh_planes, oh_verts = [-1], [p], [v]
-    obs_planes, obs_verts = _pad_polytopes(oh_planes, oh_verts)
+    n_boxes = max(len(ob_geom), 1) if sizes.n_boxes is None else sizes.n_boxes
+    if len(ob_geom) > n_boxes:
+        raise InvalidConfig(f"obstacles: {len(ob_geom)} boxes exceed the padded size {n_boxes}")
+    while len(ob_geom) < n_boxes:  # stand-ins far away, masked off
+        ob_geom, ob_pos = ob_geom + [-1], ob_pos + [np.full(3, 10 * FAR)]
+        ob_rot, ob_half = ob_rot + [np.eye(3)], ob_half + [np.full(3, 1e-3)]
+    obs_planes, obs_verts, oh_valid = _pad_polytopes(
+        oh_planes, oh_verts, sizes.n_polytopes, sizes.n_planes, sizes.n_vertices, "obstacles"
+    )
+    oh_geom = oh_geom + [-1] * (len(oh_valid) - len(oh_geom))
 
     # The object's pieces in its own (body) frame.
     obj_planes, obj_verts = [], []
@@ -442,11 +558,14 @@ def make_sphere_kernel(
         v = _mesh_vertices(m, g) @ rot.T + pos
         obj_planes.append(polytope_planes(v, max_normal_angle))
         obj_verts.append(v)
-    obj_valid = [True] * len(obj_planes)
-    if not obj_planes:
-        p, v = _far_polytope()
-        obj_planes, obj_verts, obj_valid = [p], [v], [False]
-    obj_P, obj_V = _pad_polytopes(obj_planes, obj_verts)
+    obj_P, obj_V, obj_valid = _pad_polytopes(
+        obj_planes,
+        obj_verts,
+        sizes.n_object_pieces,
+        sizes.n_object_planes,
+        sizes.n_object_vertices,
+        "object",
+    )
     if object_pose is None:
         body = scene.object_body
         object_T = np.eye(4)
@@ -482,19 +601,18 @@ def make_sphere_kernel(
     self_valid = np.array([bool(cc), bool(sb), bool(bb)])
     cc, sb, bb = cc or [(0, 0)], sb or [(0, 0)], bb or [(0, 0)]
 
-    mx = scene.mjx_model
-    tcp = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SITE, robot.TCP_SITE)
-    if tcp < 0:
-        raise InvalidConfig(f"site {robot.TCP_SITE!r} not found in the scene model")
+    mx = mjx.put_model(kin)
+    tcp = mujoco.mj_name2id(kin, mujoco.mjtObj.mjOBJ_SITE, robot.TCP_SITE)
     f32 = jnp.float32
     return SphereModel(
         mjx_model=mx,
         data0=mjx.make_data(mx),
-        qpos0=jnp.asarray(d.qpos, f32),
-        arm_qpos=jnp.asarray(scene.arm_qpos, jnp.int32),
-        finger_qpos=jnp.asarray(scene.finger_qpos, jnp.int32),
+        qpos0=jnp.asarray(kin.qpos0, f32),
+        arm_qpos=jnp.asarray(robot.arm_qpos_ids(kin), jnp.int32),
+        finger_qpos=jnp.asarray(robot.finger_qpos_ids(kin), jnp.int32),
         tcp_site=jnp.asarray(tcp, jnp.int32),
         padding=jnp.asarray(padding, f32),
+        self_padding=jnp.asarray(self_padding, f32),
         sph_body=jnp.asarray(sph_body, jnp.int32),
         sph_local=jnp.asarray(np.array(sph_local), f32),
         sph_radius=jnp.asarray(sph_radius, f32),
@@ -690,8 +808,9 @@ def check_config(
 
     Returns:
         ``(collides, signed_distance)``: bool and float32 scalars; ``signed_distance`` [m] is a
-        lower bound of the smallest distance over the checked pairs minus ``params.padding``
-        (negative: penetration or within the padding), capped at :data:`FAR`;
+        lower bound of the smallest distance over the checked pairs minus the pair's padding
+        (``padding`` or ``self_padding``; negative: penetration or within the padding), capped
+        at :data:`FAR`;
         ``collides = signed_distance < 0``.
     """
     p = params
@@ -728,13 +847,13 @@ def check_config(
     i, j = p.self_cc[:, 0], p.self_cc[:, 1]
     seg = _segment_distance(ends[i, 0], ends[i, 1], ends[j, 0], ends[j, 1])
     d_ss = seg - p.cap_radius[i] - p.cap_radius[j]
-    dists.append(jnp.where(p.self_valid[0], jnp.min(d_ss), FAR))
+    self_d = [jnp.where(p.self_valid[0], jnp.min(d_ss), FAR)]
     i, k = p.self_sb[:, 0], p.self_sb[:, 1]
     d_sbx = _sdf_box(c[i], bpos[k], brot[k], bhalf[k]) - r[i]
-    dists.append(jnp.where(p.self_valid[1], jnp.min(d_sbx), FAR))
+    self_d.append(jnp.where(p.self_valid[1], jnp.min(d_sbx), FAR))
     k1, k2 = p.self_bb[:, 0], p.self_bb[:, 1]
     d_bbx = _sat_box_box(bpos[k1], brot[k1], bhalf[k1], bpos[k2], brot[k2], bhalf[k2])
-    dists.append(jnp.where(p.self_valid[2], jnp.min(d_bbx), FAR))
+    self_d.append(jnp.where(p.self_valid[2], jnp.min(d_bbx), FAR))
 
     # The object: at rest (an obstacle) or carried by the tcp.
     if attach_T is None:
@@ -761,7 +880,10 @@ def check_config(
         d_op = _sat_poly_poly(op[:, None], ov[:, None], p.obs_planes[None], p.obs_verts[None])
         dists.append(_masked_min(d_op, p.m_held_poly[None] & p.obj_valid[:, None]))
 
-    sd = jnp.minimum(jnp.min(jnp.stack(dists)), FAR) - p.padding
+    sd = jnp.minimum(
+        jnp.min(jnp.stack(dists)) - p.padding, jnp.min(jnp.stack(self_d)) - p.self_padding
+    )
+    sd = jnp.minimum(sd, FAR)
     return sd < 0.0, sd
 
 
@@ -1001,3 +1123,150 @@ class ReferenceChecker:
     ) -> np.ndarray:
         """:meth:`min_distance` of each row of ``Q`` (B, 7), shape (B,), [m]."""
         return np.array([self.min_distance(q, finger, attach_T, allow_table) for q in Q])
+
+
+# ---------------------------------------------------------------------------------------------
+# Agreement with MuJoCo C: test distributions and rates
+
+
+@dataclass(frozen=True)
+class Agreement:
+    """How a collision test agrees with MuJoCo C on a set of configurations.
+
+    A configuration is *penetrating* when MuJoCo C's smallest relevant contact distance is below
+    ``-tol``, *free* when MuJoCo C reports no relevant contact with negative distance; the ones in
+    between (touching within ``tol``) count for neither rate.
+    """
+
+    n: int
+    """Configurations compared."""
+    n_penetrating: int
+    """Penetrating by more than ``tol`` in MuJoCo C."""
+    n_free: int
+    """Free in MuJoCo C."""
+    missed: int
+    """Penetrating ones the tested backend called free (must be 0 for the planning kernel)."""
+    false_alarms: int
+    """Free ones the tested backend called colliding."""
+    tol: float
+    """Penetration tolerance [m]."""
+
+    @property
+    def miss_rate(self) -> float:
+        """``missed / n_penetrating`` (0 when nothing penetrates)."""
+        return self.missed / max(self.n_penetrating, 1)
+
+    @property
+    def false_alarm_rate(self) -> float:
+        """``false_alarms / n_free`` (0 when nothing is free)."""
+        return self.false_alarms / max(self.n_free, 1)
+
+    def to_dict(self) -> dict:
+        """Fields and both rates, for tables and JSON."""
+        return {
+            **asdict(self),
+            "miss_rate": self.miss_rate,
+            "false_alarm_rate": self.false_alarm_rate,
+        }
+
+
+def agreement(collides: np.ndarray, reference_dist: np.ndarray, tol: float = 1e-3) -> Agreement:
+    """Compare a backend's verdicts (B,) bool with MuJoCo C's distances (B,) [m] (``inf``: none)."""
+    collides = np.asarray(collides, dtype=bool)
+    ref = np.asarray(reference_dist, dtype=float)
+    if collides.shape != ref.shape:
+        raise InvalidConfig(f"shapes differ: verdicts {collides.shape}, distances {ref.shape}")
+    pen, free = ref < -tol, ref >= 0.0
+    return Agreement(
+        n=int(ref.size),
+        n_penetrating=int(pen.sum()),
+        n_free=int(free.sum()),
+        missed=int((pen & ~collides).sum()),
+        false_alarms=int((free & collides).sum()),
+        tol=float(tol),
+    )
+
+
+CONFIG_KINDS = ("uniform", "lines", "low", "low_lines")
+"""Kinds of :func:`sample_configs`."""
+
+
+def _low_configs(
+    rng: np.random.Generator, n: int, table_height: float, band: tuple[float, float]
+) -> np.ndarray:
+    """Uniform configurations whose tcp is ``band`` [m] above (or below) the table top."""
+    out, have = [], 0
+    while have < n:
+        Q = rng.uniform(robot.JOINT_LOWER, robot.JOINT_UPPER, size=(4 * n + 64, 7))
+        z = robot.dh_forward_kinematics(Q)[:, 2, 3] - table_height
+        Q = Q[(z >= band[0]) & (z <= band[1])]
+        out.append(Q)
+        have += len(Q)
+    return np.concatenate(out)[:n]
+
+
+def sample_configs(
+    rng: np.random.Generator,
+    n: int,
+    kind: str = "uniform",
+    table_height: float = 0.0,
+    band: tuple[float, float] = (-0.02, 0.15),
+) -> np.ndarray:
+    """Test configurations of the agreement benchmarks, shape (n, 7), [rad], within joint limits.
+
+    Kinds: ``uniform`` (uniform in the joint box); ``lines`` (uniform points on segments between
+    two uniform configurations); ``low`` (uniform ones whose tcp lies ``band`` [m] above the table
+    top: the hand near the table); ``low_lines`` (points on segments between two ``low`` ones,
+    sweeping the hand over the table, where planning queries are hard).
+
+    Raises:
+        InvalidConfig: for an unknown kind (the message lists the valid ones).
+    """
+    if kind not in CONFIG_KINDS:
+        raise InvalidConfig(f"kind {kind!r} not known; valid kinds: {', '.join(CONFIG_KINDS)}")
+    lo, hi = robot.JOINT_LOWER, robot.JOINT_UPPER
+    if kind == "uniform":
+        return rng.uniform(lo, hi, size=(n, 7))
+    if kind == "low":
+        return _low_configs(rng, n, table_height, band)
+    if kind == "lines":
+        a, b = rng.uniform(lo, hi, size=(2, n, 7))
+    else:
+        a, b = _low_configs(rng, 2 * n, table_height, band).reshape(2, n, 7)
+    t = rng.uniform(0.0, 1.0, size=(n, 1))
+    return a + t * (b - a)
+
+
+def boundary_configs(
+    reference: Callable[[np.ndarray], float],
+    rng: np.random.Generator,
+    Q_a: np.ndarray,
+    Q_b: np.ndarray,
+    spread: float = 0.01,
+    iters: int = 14,
+) -> np.ndarray:
+    """Configurations at MuJoCo C's contact boundary: the hardest cases for missed contacts.
+
+    On each segment from ``Q_a[i]`` to ``Q_b[i]`` (both (N, 7)) whose ends disagree (one free, one
+    in contact under ``reference``, a function of one configuration returning the MuJoCo C
+    distance), bisects ``iters`` times to the boundary, then steps a random fraction in
+    ``[-spread, spread]`` of the segment along it. Agreeing segments are skipped.
+
+    Returns:
+        (M, 7) configurations, M <= N, [rad].
+    """
+    out = []
+    for a, b in zip(np.asarray(Q_a, float), np.asarray(Q_b, float), strict=True):
+        ca, cb = reference(a) < 0, reference(b) < 0
+        if ca == cb:
+            continue
+        lo, hi = (0.0, 1.0) if not ca else (1.0, 0.0)  # lo free, hi in contact
+        for _ in range(iters):
+            mid = 0.5 * (lo + hi)
+            if reference(a + mid * (b - a)) < 0:
+                hi = mid
+            else:
+                lo = mid
+        t = hi + rng.uniform(-spread, spread)
+        out.append(np.clip(a + t * (b - a), robot.JOINT_LOWER, robot.JOINT_UPPER))
+    return np.asarray(out).reshape(-1, 7)
