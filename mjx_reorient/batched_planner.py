@@ -931,7 +931,7 @@ class BatchedPlanner:
 
     def _call(self, name: str, *args):
         leaves, treedef = jax.tree_util.tree_flatten(args)
-        sig = (name, treedef, tuple((np.shape(x), np.result_type(x)) for x in leaves))
+        sig = (name, treedef, tuple((np.shape(x), str(getattr(x, "dtype", type(x)))) for x in leaves))
         fn = self._compiled.get(sig)
         compile_s = 0.0
         if fn is None:

@@ -516,6 +516,23 @@ class _Labeller:
         return ok, cost, plen
 
 
+_LABELLERS: dict = {}
+"""The last labeller built in this process (scenes, checkers, compiled planner), keyed by its
+fingerprint, so that repeated calls with the same settings do not compile again."""
+
+
+def _labeller(cfg: LabelConfig, backend: str) -> _Labeller:
+    key = json.dumps(_fingerprint(cfg, backend), sort_keys=True)
+    lab = _LABELLERS.get(key)
+    if lab is None:
+        _LABELLERS.clear()
+        lab = _LABELLERS[key] = _Labeller(cfg, backend)
+    lab.cfg = cfg  # chunk_size may differ; it is not part of the fingerprint
+    lab.timing = dict.fromkeys(lab.timing, 0.0)
+    lab.counts = dict.fromkeys(lab.counts, 0)
+    return lab
+
+
 def _chunk_path(out_dir: Path, k: int) -> Path:
     return out_dir / "chunks" / f"chunk_{k:05d}.npz"
 
@@ -629,7 +646,7 @@ def generate_labels(
     try:
         for k in run_todo:
             if labeller is None:
-                labeller = _Labeller(config, backend)
+                labeller = _labeller(config, backend)
             arrays = labeller.chunk(k)
             t0 = time.perf_counter()
             _save_npz(_chunk_path(out_dir, k), arrays)

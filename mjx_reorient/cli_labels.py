@@ -1,0 +1,151 @@
+"""``mjx-reorient labels``: generate (or continue) the Path Cost Estimator's dataset.
+
+Example::
+
+    mjx-reorient labels --n 10000 --n-test 2500 --seed 0 --out data/pce
+
+Running the same command again after an interruption continues from the last finished chunk.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from dataclasses import replace
+from pathlib import Path
+
+from mjx_reorient.errors import InvalidConfig
+
+__all__ = ["register", "cmd_labels", "config_from_args"]
+
+
+def _int_list(text: str) -> tuple[int, ...]:
+    try:
+        return tuple(int(v) for v in text.split(",") if v.strip())
+    except ValueError:
+        raise argparse.ArgumentTypeError(
+            f"expected comma-separated integers, got {text!r}"
+        ) from None
+
+
+def register(subparsers) -> None:
+    """Add the ``labels`` subcommand to the main CLI's subparsers."""
+    from mjx_reorient.labels import ENCODINGS, LabelConfig
+
+    d = LabelConfig()
+    p = subparsers.add_parser(
+        "labels",
+        help="generate the PCE dataset: random tcp start/goal poses labelled with batched plans",
+        description="Random end-effector start/goal poses above the table of cluttered scenes, solved "
+        "with IK, planned with the batched RRT-Connect and labelled with the paper's cost. Resumable: "
+        "run the same command again to continue.",
+    )
+    p.add_argument(
+        "--n", type=int, default=d.n_train, help=f"training samples (default {d.n_train})"
+    )
+    p.add_argument(
+        "--n-test", type=int, default=d.n_test, help=f"test samples (default {d.n_test})"
+    )
+    p.add_argument("--seed", type=int, default=d.seed, help="dataset seed")
+    p.add_argument("--out", required=True, help="output directory")
+    p.add_argument(
+        "--backend",
+        choices=("auto", "cpu", "gpu"),
+        default="auto",
+        help="collision backend: MuJoCo C on the CPU, sphere kernel on the GPU (default: by JAX's device)",
+    )
+    p.add_argument(
+        "--batch-size", type=int, default=d.planner.batch_size, help="planner query slots"
+    )
+    p.add_argument("--encoding", choices=ENCODINGS, default=d.encoding, help="pose encoding of x")
+    p.add_argument(
+        "--scenes",
+        type=_int_list,
+        default=d.scene_seeds,
+        help=f"comma-separated sample_problem seeds of the scenes (default {','.join(map(str, d.scene_seeds))})",
+    )
+    p.add_argument(
+        "--hard-fraction",
+        type=float,
+        default=d.hard_fraction,
+        help="share of samples low next to clutter",
+    )
+    p.add_argument(
+        "--max-iters",
+        type=int,
+        default=d.planner.max_iters,
+        help="RRT-Connect iterations per query",
+    )
+    p.add_argument(
+        "--chunk-size", type=int, default=d.chunk_size, help="samples per resumable chunk"
+    )
+    p.add_argument(
+        "--max-chunks", type=int, default=None, help="stop after computing this many chunks"
+    )
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.set_defaults(func=cmd_labels)
+
+
+def config_from_args(args):
+    """The :class:`~mjx_reorient.labels.LabelConfig` of parsed arguments.
+
+    Raises:
+        InvalidConfig: a value out of range (one line naming the flag's field).
+    """
+    from mjx_reorient.batched_planner import BatchedPlannerConfig
+    from mjx_reorient.labels import LabelConfig
+
+    for flag, v in (("--n", args.n), ("--n-test", args.n_test), ("--seed", args.seed)):
+        if v < 0:
+            raise InvalidConfig(f"{flag} must be >= 0, got {v}")
+    for flag, v in (
+        ("--batch-size", args.batch_size),
+        ("--max-iters", args.max_iters),
+        ("--chunk-size", args.chunk_size),
+    ):
+        if v < 1:
+            raise InvalidConfig(f"{flag} must be >= 1, got {v}")
+    if args.max_chunks is not None and args.max_chunks < 0:
+        raise InvalidConfig(f"--max-chunks must be >= 0, got {args.max_chunks}")
+    planner = replace(BatchedPlannerConfig(), batch_size=args.batch_size, max_iters=args.max_iters)
+    return LabelConfig(
+        n_train=args.n,
+        n_test=args.n_test,
+        seed=args.seed,
+        scene_seeds=tuple(args.scenes),
+        hard_fraction=args.hard_fraction,
+        encoding=args.encoding,
+        planner=planner,
+        chunk_size=args.chunk_size,
+    )
+
+
+def cmd_labels(args) -> int:
+    """Run :func:`mjx_reorient.labels.generate_labels` and print a summary."""
+    from mjx_reorient.labels import generate_labels
+
+    cfg = config_from_args(args)
+    out = Path(args.out)
+    if out.exists() and not out.is_dir():
+        raise InvalidConfig(f"--out {out}: exists and is not a directory")
+    run = generate_labels(
+        cfg, out, progress=not args.no_progress, backend=args.backend, max_chunks=args.max_chunks
+    )
+    if not run.complete:
+        print(
+            f"{run.samples_done}/{cfg.n_total} samples in {run.chunks_done}/{cfg.n_chunks} chunks; "
+            f"run the same command again to continue"
+        )
+        return 0
+    meta = json.loads((out / "metadata.json").read_text())
+    c = meta["counts"]
+    t = run.timing
+    print(
+        f"wrote {out / 'train.npz'} ({cfg.n_train}) and {out / 'test.npz'} ({cfg.n_test}): "
+        f"success {c['success_rate']:.1%}, IK failures {c['ik_failure_rate']:.1%}, mean cost {c['mean_cost']:.2f}"
+    )
+    print(
+        f"timing: total {t.get('total_s', 0):.1f} s, IK {t.get('ik_s', 0):.1f} s, planning {t.get('plan_s', 0):.1f} s "
+        f"(compile {t.get('compile_s', 0):.1f} s), backend {meta['backend']}"
+    )
+    return 0
