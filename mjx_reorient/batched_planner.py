@@ -234,18 +234,22 @@ class BatchedPlanResult:
 # Collision-check backends
 
 
-def mujoco_check_fn(checkers) -> CheckFn:
+def mujoco_check_fn(checkers, lower=JOINT_LOWER, upper=JOINT_UPPER) -> CheckFn:
     """The CPU backend: MuJoCo C through ``jax.pure_callback``.
 
     Args:
         checkers: one object, or a list of them, with ``is_valid_batch(Q (M, 7) float64) -> (M,)
             bool`` (True = free), e.g. ``mjx_reorient.collision.CollisionChecker``. ``params`` is
             the index of the checker to use (0 by default; pass another to ``plan``).
+        lower, upper: (7,) joint limits in [rad]; the float32 configurations are clipped into them
+            (float32 round-off can put a configuration at a limit 1e-7 rad outside it).
 
     Returns:
         A :class:`CheckFn`; only rows with ``active`` set reach MuJoCo.
     """
     checkers = list(checkers) if isinstance(checkers, (list, tuple)) else [checkers]
+    lo = np.asarray(lower, dtype=np.float64)
+    hi = np.asarray(upper, dtype=np.float64)
 
     def host(index, q, active):
         q = np.asarray(q)
@@ -254,7 +258,8 @@ def mujoco_check_fn(checkers) -> CheckFn:
         idx = np.flatnonzero(active)
         if len(idx):
             checker = checkers[int(index)]
-            valid = np.asarray(checker.is_valid_batch(q[idx].astype(np.float64)), dtype=bool)
+            qa = np.clip(q[idx].astype(np.float64), lo, hi)
+            valid = np.asarray(checker.is_valid_batch(qa), dtype=bool)
             out[idx] = ~valid
         return out
 
@@ -678,17 +683,18 @@ def _rrt_stage(
     upper,
     starts,
     goals,
-    order,
-    n_rrt,
+    need,
     key_ids,
     base_key,
 ):
-    """RRT-Connect over the queued queries ``order[:n_rrt]`` with refilled slots.
+    """RRT-Connect over the queries where ``need`` holds, with refilled slots.
 
     Returns:
         paths (N, P, 7), lengths (N,), iterations (N,), solved (N,) bool, indexed like ``starts``.
     """
     nq = starts.shape[0]
+    order = jnp.argsort(~need, stable=True).astype(jnp.int32)
+    n_rrt = jnp.sum(need).astype(jnp.int32)
     bsz = cfg.batch_size
     cap = cfg.max_iters + 1
     p_max = 2 * cap
@@ -788,9 +794,29 @@ def _shortcut_block(check_fn, cfg: BatchedPlannerConfig, paths, lengths, keys):
     return jax.vmap(_dedupe)(paths, lengths)
 
 
-def _shortcut_stage(check_fn, cfg: BatchedPlannerConfig, paths, lengths, need, key_ids, base_key):
-    """Shortcut the paths where ``need`` holds, ``batch_size`` at a time (compacted first)."""
+def _shortcut_stage(
+    check_fn,
+    cfg: BatchedPlannerConfig,
+    width: int,
+    starts,
+    goals,
+    paths,
+    lengths,
+    line_free,
+    need,
+    key_ids,
+    base_key,
+):
+    """Shortcut the paths where ``need`` holds, ``batch_size`` at a time (compacted first).
+
+    The RRT paths (N, P, 7) are cut to ``width`` waypoints (>= their longest) and the free
+    straight lines are put in, so the result holds every found path.
+    """
     nq = paths.shape[0]
+    paths = paths[:, :width]
+    line = jnp.broadcast_to(goals[:, None, :], paths.shape).at[:, 0].set(starts)
+    paths = jnp.where(line_free[:, None, None], line, paths)
+    lengths = jnp.where(line_free, 2, jnp.where(need, lengths, 0))
     m = min(cfg.batch_size, nq)
     base = jax.random.fold_in(jax.random.wrap_key_data(base_key), 1)
     order = jnp.argsort(~need, stable=True).astype(jnp.int32)
@@ -816,8 +842,11 @@ def _shortcut_stage(check_fn, cfg: BatchedPlannerConfig, paths, lengths, need, k
     return paths, lengths
 
 
-def _validate_stage(check_fn, cfg: BatchedPlannerConfig, paths, lengths, ok):
-    """Dense check of every edge of every path in ``ok``; returns (N,) bool, True = valid."""
+def _validate_stage(check_fn, cfg: BatchedPlannerConfig, paths, lengths, ok, line_free):
+    """Dense check of every edge of every path in ``ok``; returns (N,) bool, True = valid.
+
+    The free straight lines (``line_free``) were checked at this spacing already and count valid.
+    """
     nq, p_max, _ = paths.shape
     a = paths[:, :-1].reshape(-1, 7)
     b = paths[:, 1:].reshape(-1, 7)
@@ -825,7 +854,7 @@ def _validate_stage(check_fn, cfg: BatchedPlannerConfig, paths, lengths, ok):
     active = (ok[:, None] & (e[None, :] < lengths[:, None] - 1)).reshape(-1)
     n = _n_intervals(jnp.linalg.norm(b - a, axis=1), cfg.validate_resolution, cfg.check_block)
     blocked = check_edges_packed(check_fn, a, b, n, active, cfg.check_block).reshape(nq, p_max - 1)
-    return ok & ~blocked.any(axis=1)
+    return (ok & ~blocked.any(axis=1)) | line_free
 
 
 # ----------------------------------------------------------------------------------------------
@@ -901,8 +930,10 @@ class BatchedPlanner:
             )
         self.config = config
         self.check_fn = check_fn
-        self.lower = np.asarray(lower, dtype=np.float32)
-        self.upper = np.asarray(upper, dtype=np.float32)
+        self._lower64 = np.asarray(lower, dtype=np.float64)
+        self._upper64 = np.asarray(upper, dtype=np.float64)
+        self.lower = self._lower64.astype(np.float32)
+        self.upper = self._upper64.astype(np.float32)
         if self.lower.shape != (7,) or self.upper.shape != (7,) or np.any(self.upper <= self.lower):
             raise InvalidConfig("lower/upper: expected (7,) joint limits with upper > lower")
         cfg = config
@@ -912,31 +943,47 @@ class BatchedPlanner:
         def bound(params):
             return lambda q, a: fn(params, q, a)
 
+        self._bound = bound
+        self._lo, self._hi = lo, hi
         self._fns = {
             "straight": jax.jit(
                 lambda prm, s, g, v, f: _straight_stage(bound(prm), cfg, s, g, v, f)
             ),
             "rrt": jax.jit(
-                lambda prm, s, g, o, n, ids, k: _rrt_stage(
-                    bound(prm), cfg, lo, hi, s, g, o, n, ids, k
+                lambda prm, s, g, need, ids, k: _rrt_stage(
+                    bound(prm), cfg, lo, hi, s, g, need, ids, k
                 )
             ),
-            "shortcut": jax.jit(
-                lambda prm, p, n, need, ids, k: _shortcut_stage(bound(prm), cfg, p, n, need, ids, k)
+            "validate": jax.jit(
+                lambda prm, p, n, ok, lf: _validate_stage(bound(prm), cfg, p, n, ok, lf)
             ),
-            "validate": jax.jit(lambda prm, p, n, ok: _validate_stage(bound(prm), cfg, p, n, ok)),
         }
         self._compiled: dict = {}
         self.compile_s = 0.0
 
+    def _fn(self, name: str):
+        if name not in self._fns and name.startswith("shortcut"):
+            width = int(name.split(":")[1])
+            cfg, bound = self.config, self._bound
+            self._fns[name] = jax.jit(
+                lambda prm, s, g, p, n, lf, need, ids, k: _shortcut_stage(
+                    bound(prm), cfg, width, s, g, p, n, lf, need, ids, k
+                )
+            )
+        return self._fns[name]
+
     def _call(self, name: str, *args):
         leaves, treedef = jax.tree_util.tree_flatten(args)
-        sig = (name, treedef, tuple((np.shape(x), str(getattr(x, "dtype", type(x)))) for x in leaves))
+        sig = (
+            name,
+            treedef,
+            tuple((np.shape(x), str(getattr(x, "dtype", type(x)))) for x in leaves),
+        )
         fn = self._compiled.get(sig)
         compile_s = 0.0
         if fn is None:
             t0 = time.perf_counter()
-            fn = self._fns[name].lower(*args).compile()
+            fn = self._fn(name).lower(*args).compile()
             compile_s = time.perf_counter() - t0
             self._compiled[sig] = fn
             self.compile_s += compile_s
@@ -988,6 +1035,7 @@ class BatchedPlanner:
         todo = np.arange(n)
         force = np.zeros(n, bool)
         n_replanned = 0
+        nq = _bucket(n, self.config.batch_size)  # retries reuse it: no new compilation
         for attempt in range(self.config.max_attempts):
             if len(todo) == 0:
                 break
@@ -996,14 +1044,18 @@ class BatchedPlanner:
             k = np.asarray(
                 jax.random.key_data(jax.random.fold_in(jax.random.wrap_key_data(key), attempt))
             )
-            out = self._plan_once(prm, qs[todo], qg[todo], ids[todo], force[todo], k, timing)
+            out = self._plan_once(prm, nq, qs[todo], qg[todo], ids[todo], force[todo], k, timing)
             ok, st, it, p, ln = out
             iterations[todo] += it
             status[todo] = st
             success[todo] = ok
             for j, i in enumerate(todo):
                 if ok[j]:
-                    paths[i] = p[j, : ln[j]]
+                    # Back to float64: the exact inputs at the ends, float32 round-off clipped
+                    # into the joint limits (the planner checked these paths within 1e-7 rad).
+                    path = np.clip(p[j, : ln[j]], self._lower64, self._upper64)
+                    path[0], path[-1] = qs[i], qg[i]
+                    paths[i] = path
             retry = st == Status.DENSE_CHECK_FAILED
             force[todo[retry]] = True
             todo = todo[retry]
@@ -1044,12 +1096,12 @@ class BatchedPlanner:
                 raise InvalidConfig(f"{name}: expected shape (N, 7), got {q.shape}")
             if not np.all(np.isfinite(q)):
                 raise InvalidConfig(f"{name}: contains NaN or infinite values")
-            bad = np.argwhere((q < self.lower - 1e-6) | (q > self.upper + 1e-6))
+            bad = np.argwhere((q < self._lower64 - 1e-9) | (q > self._upper64 + 1e-9))
             if len(bad):
                 i, j = bad[0]
                 raise InvalidConfig(
                     f"{name}[{i}]: joint{j + 1} = {q[i, j]:.4f} rad is outside its limits "
-                    f"[{self.lower[j]:.4f}, {self.upper[j]:.4f}]"
+                    f"[{self._lower64[j]:.4f}, {self._upper64[j]:.4f}]"
                 )
             out.append(q)
         if out[0].shape != out[1].shape:
@@ -1058,10 +1110,9 @@ class BatchedPlanner:
             )
         return out
 
-    def _plan_once(self, prm, qs, qg, ids, force, key, timing):
-        """One attempt of all four stages on the device; returns host arrays."""
+    def _plan_once(self, prm, nq, qs, qg, ids, force, key, timing):
+        """One attempt of all four stages on the device (queue padded to ``nq``); host arrays out."""
         n = len(qs)
-        nq = _bucket(n, self.config.batch_size)
         s = np.zeros((nq, 7), np.float32)
         g = np.zeros((nq, 7), np.float32)
         s[:n], g[:n] = qs, qg
@@ -1072,46 +1123,34 @@ class BatchedPlanner:
         f[:n] = force
         kid = np.zeros(nq, np.int32)
         kid[:n] = ids
-        s, g, valid_d, f, kid_d = (jnp.asarray(x) for x in (s, g, valid, f, kid))
+        s, g, valid, f, kid = (jnp.asarray(x) for x in (s, g, valid, f, kid))
         key = jnp.asarray(key)
 
-        t0 = time.perf_counter()
-        (endpoint_bad, line_free), c = self._call("straight", prm, s, g, valid_d, f)
-        endpoint_bad.block_until_ready()
-        timing["compile_s"] += c
-        timing["straight_s"] += time.perf_counter() - t0 - c
+        def stage(name, label, *args):
+            t0 = time.perf_counter()
+            out, c = self._call(name, prm, *args)
+            jax.block_until_ready(out)
+            timing["compile_s"] += c
+            timing[label] += time.perf_counter() - t0 - c
+            return out
 
-        need = valid_d & ~endpoint_bad & ~line_free
-        order = jnp.argsort(~need, stable=True).astype(jnp.int32)
-        n_rrt = jnp.sum(need).astype(jnp.int32)
+        endpoint_bad, line_free = stage("straight", "straight_s", s, g, valid, f)
+        need = valid & ~endpoint_bad & ~line_free
+        paths, lengths, iters, solved = stage("rrt", "rrt_s", s, g, need, kid, key)
         t0 = time.perf_counter()
-        (paths, lengths, iters, solved), c = self._call("rrt", prm, s, g, order, n_rrt, kid_d, key)
-        solved.block_until_ready()
-        timing["compile_s"] += c
-        timing["rrt_s"] += time.perf_counter() - t0 - c
-
-        p_max = paths.shape[1]
-        line_path = jnp.broadcast_to(g[:, None, :], (nq, p_max, 7)).at[:, 0].set(s)
-        paths = jnp.where(line_free[:, None, None], line_path, paths)
-        lengths = jnp.where(line_free, 2, lengths)
-        t0 = time.perf_counter()
-        (paths, lengths), c = self._call("shortcut", prm, paths, lengths, solved & need, kid_d, key)
-        lengths.block_until_ready()
-        timing["compile_s"] += c
-        timing["shortcut_s"] += time.perf_counter() - t0 - c
-
-        found = line_free | (solved & need)
-        t0 = time.perf_counter()
-        valid_path, c = self._call("validate", prm, paths, lengths, solved & need)
-        valid_path = valid_path | line_free
-        valid_path.block_until_ready()
-        timing["compile_s"] += c
-        timing["validate_s"] += time.perf_counter() - t0 - c
-
-        t0 = time.perf_counter()
-        endpoint_bad, found, valid_path, iters, lengths = (
-            np.asarray(x)[:n] for x in (endpoint_bad, found, valid_path, iters, lengths)
+        longest = max(2, int(np.max(np.asarray(lengths))))
+        width = max(8, 1 << (longest - 1).bit_length())
+        timing["host_s"] += time.perf_counter() - t0
+        paths, lengths = stage(
+            f"shortcut:{width}", "shortcut_s", s, g, paths, lengths, line_free, solved, kid, key
         )
+        valid_path = stage("validate", "validate_s", paths, lengths, solved, line_free)
+
+        t0 = time.perf_counter()
+        endpoint_bad, line_free, solved, valid_path, iters, lengths = (
+            np.asarray(x)[:n] for x in (endpoint_bad, line_free, solved, valid_path, iters, lengths)
+        )
+        found = line_free | solved
         width = max(2, int(lengths[found].max()) if found.any() else 2)
         paths = np.asarray(paths[:n, :width], dtype=np.float64)
         status = np.where(
@@ -1125,4 +1164,4 @@ class BatchedPlanner:
         ).astype(np.int8)
         ok = status == Status.OK
         timing["host_s"] += time.perf_counter() - t0
-        return ok, status, np.where(endpoint_bad, 0, iters), paths, lengths
+        return ok, status, np.where(endpoint_bad | line_free, 0, iters), paths, lengths

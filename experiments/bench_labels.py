@@ -1,0 +1,283 @@
+"""PCE label throughput: OMPL RRT-Connect loop vs the batched planner (MuJoCo C / sphere kernel).
+
+    python experiments/bench_labels.py --out out/bench_labels_cpu.json            # CPU parts
+    python experiments/bench_labels.py --gpu --out out/bench_labels_gpu.json      # + GPU part
+
+One query set, drawn like the label dataset (``labels.sample_poses``: tcp poses above the table of
+``sample_problem(scene_seed)``, a share ``--hard-fraction`` low next to clutter), solved with IK
+(collision-free solutions) and kept where both ends have one. Measured on it:
+
+(a) ``planning.plan_path`` (OMPL RRT-Connect + ``PathSimplifier``, MuJoCo C checks) one query after
+    another on one core: labels/s;
+(b) the batched planner on the CPU backend (MuJoCo C through ``pure_callback``): labels/s after
+    compilation, compile time;
+(c) with ``--gpu``: the batched planner on the sphere kernel: labels/s after compilation (a warm-up
+    run of the same size first), compile time, peak GPU memory.
+
+Also: feasible/infeasible agreement with OMPL on the first ``--n-agree`` queries, Spearman rank
+correlation of costs on the queries both solve, and the share of the batched planner's paths that
+pass the dense MuJoCo C check (``CollisionChecker.check_path`` at 0.01 rad, the project's padded
+checker, and once more without padding). With ``--labels-run N`` the whole label pipeline
+(``generate_labels``: sampling, IK, planning) is also timed for N samples.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import tempfile
+import time
+from dataclasses import replace
+from pathlib import Path
+
+os.environ.setdefault("XLA_FLAGS", "--xla_cpu_use_fusion_emitters=false")
+
+import jax  # noqa: E402
+import numpy as np  # noqa: E402
+from scipy.stats import spearmanr  # noqa: E402
+
+from mjx_reorient import batched_planner as bp  # noqa: E402
+from mjx_reorient import ik, labels  # noqa: E402
+from mjx_reorient.collision import CollisionChecker  # noqa: E402
+from mjx_reorient.geometry import pose_to_matrix  # noqa: E402
+from mjx_reorient.problem import SampleConfig, sample_problem  # noqa: E402
+from mjx_reorient.scene import Scene  # noqa: E402
+
+
+def make_queries(scene, checker, problem, n: int, seed: int, hard_fraction: float):
+    """(n, 7) start and goal configurations of IK-solvable label samples, and their hardness."""
+    cfg = labels.LabelConfig(seed=seed, scene_seeds=(0,), hard_fraction=hard_fraction)
+    anchors = [np.array([c.pose[:2] for c in problem.clutter] + [problem.start_pose[:2]])]
+    qs, qg, hard = [], [], []
+    i = 0
+    while len(qs) < n:
+        block = range(i, i + max(256, 2 * (n - len(qs))))
+        i = block.stop
+        smp = [labels.sample_poses(cfg, k, [problem.table.height], anchors) for k in block]
+        sp = np.array([s[2] for s in smp])
+        gp = np.array([s[3] for s in smp])
+        rs = ik.solve_ik_batch(scene, pose_to_matrix(sp), None, ik.IKConfig(), checker.is_valid)
+        rg = ik.solve_ik_batch(scene, pose_to_matrix(gp), None, ik.IKConfig(), checker.is_valid)
+        for s, a, b in zip(smp, rs, rg, strict=True):
+            if a.success and b.success:
+                qs.append(a.q)
+                qg.append(b.q)
+                hard.append(s[1])
+    return np.array(qs[:n]), np.array(qg[:n]), np.array(hard[:n])
+
+
+def run_ompl(checker, qs, qg, time_limit: float):
+    from mjx_reorient.planning import PlannerConfig, plan_path
+
+    cost = np.zeros(len(qs))
+    ok = np.zeros(len(qs), bool)
+    checker.reset_stats()
+    t0 = time.perf_counter()
+    for i in range(len(qs)):
+        r = plan_path(checker, qs[i], qg[i], PlannerConfig(time_limit=time_limit, seed=i))
+        cost[i], ok[i] = r.cost, r.success
+    wall = time.perf_counter() - t0
+    return (
+        {
+            "n": len(qs),
+            "wall_s": wall,
+            "labels_per_s": len(qs) / wall,
+            "success_rate": float(ok.mean()),
+            "mean_cost": float(cost.mean()),
+            "checks_per_label": checker.stats.n_checks / len(qs),
+        },
+        ok,
+        cost,
+    )
+
+
+def dense_fraction(checkers, res: bp.BatchedPlanResult, limit: int | None):
+    idx = np.flatnonzero(res.success)
+    if limit is not None:
+        idx = idx[:limit]
+    out = {}
+    t0 = time.perf_counter()
+    for name, ck in checkers.items():
+        good = sum(ck.check_path(res.path(i), 0.01) for i in idx)
+        out[name] = float(good / len(idx)) if len(idx) else 1.0
+    out["n_paths"] = int(len(idx))
+    out["check_s"] = time.perf_counter() - t0
+    return out
+
+
+def run_batched(planner, qs, qg, warmup: bool, params=None):
+    compile_s = 0.0
+    if warmup:
+        w = planner.plan(qs, qg, seed=0, params=params)
+        compile_s = w.timing["compile_s"]
+    t0 = time.perf_counter()
+    res = planner.plan(qs, qg, seed=0, params=params)
+    wall = time.perf_counter() - t0
+    compile_s += res.timing["compile_s"]
+    run_s = wall - res.timing["compile_s"]
+    plan_only = res.timing["straight_s"] + res.timing["rrt_s"]
+    return res, {
+        "n": len(qs),
+        "batch_size": planner.config.batch_size,
+        "wall_s": run_s,
+        "labels_per_s": len(qs) / run_s,
+        "labels_per_s_planning_only": len(qs) / max(plan_only, 1e-9),
+        "compile_s": compile_s,
+        "success_rate": float(res.success.mean()),
+        "mean_cost": float(res.cost.mean()),
+        "mean_iterations_rrt": float(res.iterations[res.iterations > 0].mean())
+        if (res.iterations > 0).any()
+        else 0.0,
+        "p99_iterations": float(np.percentile(res.iterations, 99)),
+        "straight_share": float(np.mean(res.success & (res.iterations == 0))),
+        "n_replanned": res.n_replanned,
+        "status": res.to_dict()["status_counts"],
+        "timing": {k: v for k, v in res.timing.items() if k != "compile_s"},
+    }
+
+
+def agreement(ok_a, cost_a, ok_b, cost_b):
+    both = ok_a & ok_b
+    rho = spearmanr(cost_a[both], cost_b[both]).statistic if both.sum() > 2 else float("nan")
+    return {
+        "n": int(len(ok_a)),
+        "feasible_agreement": float(np.mean(ok_a == ok_b)),
+        "ompl_only": int(np.sum(ok_a & ~ok_b)),
+        "batched_only": int(np.sum(~ok_a & ok_b)),
+        "both_solved": int(both.sum()),
+        "spearman_cost": float(rho),
+        "mean_cost_ratio_batched_over_ompl": float(np.mean(cost_b[both] / cost_a[both]))
+        if both.any()
+        else float("nan"),
+    }
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--scene-seed", type=int, default=0)
+    ap.add_argument("--seed", type=int, default=0, help="query set seed")
+    ap.add_argument("--hard-fraction", type=float, default=0.5)
+    ap.add_argument("--n-ompl", type=int, default=200, help="queries for OMPL's labels/s")
+    ap.add_argument(
+        "--n-agree", type=int, default=1000, help="held-out queries for agreement with OMPL"
+    )
+    ap.add_argument(
+        "--n-cpu", type=int, default=1000, help="queries for the batched CPU backend (0: skip)"
+    )
+    ap.add_argument("--n-gpu", type=int, default=10000, help="queries for the GPU backend")
+    ap.add_argument("--gpu", action="store_true", help="run the GPU part (sphere kernel)")
+    ap.add_argument("--batch-cpu", type=int, default=256, help="planner slots on the CPU backend")
+    ap.add_argument("--batch-gpu", type=int, default=4096, help="planner slots on the GPU backend")
+    ap.add_argument("--max-iters", type=int, default=200)
+    ap.add_argument(
+        "--resolution", type=float, default=0.02, help="planner edge-check spacing [rad]"
+    )
+    ap.add_argument("--ompl-time", type=float, default=1.0, help="OMPL time limit per query [s]")
+    ap.add_argument(
+        "--dense-limit", type=int, default=None, help="dense-check at most this many paths per run"
+    )
+    ap.add_argument(
+        "--labels-run", type=int, default=0, help="also time generate_labels on this many samples"
+    )
+    ap.add_argument("--out", default=None, help="JSON output path")
+    args = ap.parse_args()
+
+    report: dict = {
+        "args": vars(args),
+        "host": platform.node(),
+        "cpu_count": os.cpu_count(),
+        "jax_backend": jax.default_backend(),
+        "device": str(jax.devices()[0]),
+    }
+    problem = sample_problem(args.scene_seed, SampleConfig(n_clutter=5))
+    scene = Scene(problem)
+    checker = CollisionChecker(scene)
+    bare = CollisionChecker(scene, padding=0.0)
+    dense_checkers = {"padded": checker, "no_padding": bare}
+
+    n_q = max(args.n_ompl, args.n_agree, args.n_cpu, args.n_gpu if args.gpu else 0)
+    t0 = time.perf_counter()
+    qs, qg, hard = make_queries(scene, checker, problem, n_q, args.seed, args.hard_fraction)
+    report["queries"] = {
+        "n": n_q,
+        "hard_share": float(hard.mean()),
+        "ik_s": time.perf_counter() - t0,
+    }
+    print(
+        f"{n_q} queries ({hard.mean():.0%} hard) in {report['queries']['ik_s']:.1f} s", flush=True
+    )
+
+    n_o = max(args.n_ompl, args.n_agree)
+    ompl, ok_o, cost_o = run_ompl(checker, qs[:n_o], qg[:n_o], args.ompl_time)
+    report["ompl"] = ompl
+    print(
+        f"OMPL: {ompl['labels_per_s']:.1f} labels/s, success {ompl['success_rate']:.3f}", flush=True
+    )
+
+    pcfg = replace(bp.BatchedPlannerConfig(), max_iters=args.max_iters, resolution=args.resolution)
+    main_res, main_n = None, 0
+    if args.n_cpu:
+        planner = bp.BatchedPlanner(
+            bp.mujoco_check_fn(checker), replace(pcfg, batch_size=args.batch_cpu)
+        )
+        checker.reset_stats()
+        res, row = run_batched(planner, qs[: args.n_cpu], qg[: args.n_cpu], warmup=False)
+        row["checks_per_label"] = checker.stats.n_checks / args.n_cpu
+        row["dense_valid"] = dense_fraction(dense_checkers, res, args.dense_limit)
+        row["speedup_vs_ompl"] = row["labels_per_s"] / ompl["labels_per_s"]
+        report["batched_cpu"] = row
+        main_res, main_n = res, args.n_cpu
+        print(f"batched CPU: {row['labels_per_s']:.1f} labels/s ({row['speedup_vs_ompl']:.1f}x OMPL), "
+              f"compile {row['compile_s']:.1f} s, dense valid {row['dense_valid']}", flush=True)  # fmt: skip
+
+    if args.gpu:
+        from mjx_reorient import collision_mjx
+
+        params = collision_mjx.make_sphere_kernel(scene)
+        planner = bp.BatchedPlanner(
+            bp.kernel_check_fn(collision_mjx.check_config, params),
+            replace(pcfg, batch_size=args.batch_gpu),
+        )
+        res, row = run_batched(planner, qs[: args.n_gpu], qg[: args.n_gpu], warmup=True)
+        try:
+            row["peak_gpu_bytes"] = int(jax.devices()[0].memory_stats()["peak_bytes_in_use"])
+        except Exception:  # noqa: BLE001 (memory_stats is backend-specific)
+            row["peak_gpu_bytes"] = None
+        row["dense_valid"] = dense_fraction(dense_checkers, res, args.dense_limit)
+        row["speedup_vs_ompl"] = row["labels_per_s"] / ompl["labels_per_s"]
+        row["seconds_per_10k"] = 1e4 / row["labels_per_s"]
+        report["batched_gpu"] = row
+        main_res, main_n = res, args.n_gpu
+        print(f"batched GPU: {row['labels_per_s']:.0f} labels/s ({row['speedup_vs_ompl']:.0f}x OMPL), "
+              f"{row['seconds_per_10k']:.2f} s per 10k, compile {row['compile_s']:.1f} s, "
+              f"dense valid {row['dense_valid']}", flush=True)  # fmt: skip
+
+    if main_res is not None:
+        n_a = min(args.n_agree, main_n, n_o)
+        report["agreement"] = agreement(
+            ok_o[:n_a], cost_o[:n_a], main_res.success[:n_a], main_res.cost[:n_a]
+        )
+        report["agreement"]["against"] = "batched_gpu" if args.gpu else "batched_cpu"
+        print(f"agreement: {report['agreement']}", flush=True)
+
+    if args.labels_run:
+        cfg = labels.LabelConfig(
+            n_train=args.labels_run, n_test=0, scene_seeds=(args.scene_seed,),
+            hard_fraction=args.hard_fraction, chunk_size=args.labels_run,
+            planner=replace(pcfg, batch_size=args.batch_gpu if args.gpu else args.batch_cpu),
+        )  # fmt: skip
+        with tempfile.TemporaryDirectory() as tmp:
+            run = labels.generate_labels(cfg, Path(tmp) / "labels", progress=False)
+        report["labels_run"] = {"n": args.labels_run, **run.timing}
+        print(f"labels run: {report['labels_run']}", flush=True)
+
+    if args.out:
+        Path(args.out).parent.mkdir(parents=True, exist_ok=True)
+        Path(args.out).write_text(json.dumps(report, indent=2) + "\n")
+        print(f"wrote {args.out}")
+
+
+if __name__ == "__main__":
+    main()
