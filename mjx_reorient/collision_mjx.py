@@ -275,6 +275,23 @@ class KernelSizes:
     n_object_vertices: int | None = None
     """Vertices per object piece."""
 
+    @staticmethod
+    def covering(kernels: Sequence[SphereModel]) -> KernelSizes:
+        """The smallest sizes that fit every one of ``kernels`` (rebuild them with these)."""
+
+        def most(f) -> int:
+            return max(int(f(k)) for k in kernels)
+
+        return KernelSizes(
+            n_boxes=most(lambda k: k.obs_box_pos.shape[0]),
+            n_polytopes=most(lambda k: k.obs_planes.shape[0]),
+            n_planes=most(lambda k: k.obs_planes.shape[1]),
+            n_vertices=most(lambda k: k.obs_verts.shape[1]),
+            n_object_pieces=most(lambda k: k.obj_planes.shape[0]),
+            n_object_planes=most(lambda k: k.obj_planes.shape[1]),
+            n_object_vertices=most(lambda k: k.obj_verts.shape[1]),
+        )
+
 
 DEFAULT_SIZES = KernelSizes(
     n_boxes=8,
