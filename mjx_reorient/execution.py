@@ -71,13 +71,21 @@ class ExecConfig:
     """After a release the object counts as dropped if it falls this far, in [m]."""
     impratio: float | None = None
     """``model.opt.impratio`` override (the Panda model sets 10); None keeps the model's."""
-    noslip_iterations: int | None = None
-    """``model.opt.noslip_iterations`` override; None keeps the model's."""
+    noslip_iterations: int | None = 5
+    """``model.opt.noslip_iterations`` override (None keeps the model's, 0). MuJoCo's soft
+    contacts let a held object creep under sustained load; the noslip pass removes most of it.
+    On 7 ES plans (seeds 3-13 of ``sample_problem``) the defaults succeeded 7/7; noslip 0: 6/7;
+    no pad priority: 6/7; neither: 5/7 (failures 11-18 mm off the goal)."""
     elliptic_cone: bool | None = None
     """Force elliptic (True) or pyramidal (False) friction cones; None keeps the model's."""
+    pad_priority: bool = True
+    """Give the finger pads contact priority (``geom_priority = 1``), so pad-object contacts
+    use the pads' parameters (friction 1.2 / 0.02, solref 0.004 s) instead of a mix with the
+    object's softer default solref (0.02 s). With the mix a round object in a tilted grasp crept
+    16.5 mm along the pads during a 3.5 s carry (noslip did not help); with priority, 3 mm."""
     grip_friction: float | None = None
-    """Sliding friction coefficient set on the finger pads and the object's geoms (MuJoCo takes
-    the larger of a pair's); None keeps the model's (pads 1.2, object 1.0)."""
+    """Sliding friction coefficient set on the finger pads and the object's geoms; None keeps
+    the model's (pads 1.2, object 1.0)."""
     video_fps: float = 30.0
     """Frames per second of a video (a frame every ``1 / video_fps`` simulated seconds)."""
     video_size: tuple[int, int] = (640, 480)
@@ -283,12 +291,14 @@ class _Runner:
                 if config.elliptic_cone
                 else mujoco.mjtCone.mjCONE_PYRAMIDAL
             )
+        fingers = [
+            mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, b)
+            for b in ("left_finger", "right_finger")
+        ]
+        pads = [int(g) for g in self.scene.robot_geoms if m.geom_bodyid[g] in fingers]
+        if config.pad_priority:
+            m.geom_priority[pads] = np.maximum(m.geom_priority[pads], 1)
         if config.grip_friction is not None:
-            fingers = [
-                mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, b)
-                for b in ("left_finger", "right_finger")
-            ]
-            pads = [g for g in self.scene.robot_geoms if m.geom_bodyid[g] in fingers]
             for g in [*pads, *self.scene.object_geoms]:
                 m.geom_friction[g, 0] = config.grip_friction
         self.data = d = mujoco.MjData(m)

@@ -952,7 +952,18 @@ def check_plan(plan: Plan, problem: Problem, config: CheckConfig = CheckConfig()
             errors.append(f"a no_solution plan must have no steps (it has {len(plan.steps)})")
         if not plan.reason.strip():
             errors.append("a no_solution plan needs a reason")
-        stats.update(n_errors=len(errors), check_time_s=time.perf_counter() - t0)
+        dp, dr = pose_error(problem.start_pose, problem.goal_pose)  # the object stays put
+        stats.update(
+            n_waypoints=0,
+            n_configs_checked=0,
+            joint_path_rad=0.0,
+            move_cost=None,
+            n_releases=0,
+            final_pos_err=dp,
+            final_rot_err=dr,
+            n_errors=len(errors),
+            check_time_s=time.perf_counter() - t0,
+        )
         return CheckReport(ok=not errors, errors=errors, stats=stats)
 
     ck = _Checker(problem, config)
