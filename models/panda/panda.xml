@@ -19,7 +19,7 @@
         <geom group="3" contype="1" conaffinity="1" density="0" rgba="0.9 0.3 0.3 0.4"/>
       </default>
       <default class="pad">
-        <geom group="3" contype="1" conaffinity="1" density="0" condim="4"
+        <geom group="3" contype="1" conaffinity="1" density="0" condim="4" priority="1"
               friction="1.2 0.02 0.0001" solref="0.004 1" rgba="0.9 0.3 0.3 0.4"/>
       </default>
     </default>
