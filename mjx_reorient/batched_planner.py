@@ -67,6 +67,7 @@ __all__ = [
     "resolve_backend",
     "check_segments",
     "check_edges_packed",
+    "check_segments_refined",
     "dense_path_valid",
     "path_lengths_and_costs",
 ]
@@ -128,8 +129,13 @@ class BatchedPlannerConfig:
     """Iterations between handing out finished slots and refilling them with queued queries."""
     shortcut_rounds: int = 40
     """Random shortcut attempts per path (even rounds vertex to vertex, odd ones between points)."""
+    shortcut_patience: int = 12
+    """A path stops shortcutting after this many attempts in a row that failed or gained nothing."""
     shortcut_max: float = 2.0
     """Longest shortcut segment in [rad]."""
+    shortcut_resolution: float = 0.01
+    """Spacing in [rad] of the checks along shortcut segments. Shortcuts pull the path tight
+    against obstacles, where a coarse check misses grazing contacts, so this is finer."""
     validate_resolution: float = 0.01
     """Spacing in [rad] of the final dense check of every returned path."""
     max_attempts: int = 3
@@ -138,7 +144,7 @@ class BatchedPlannerConfig:
     """Most configurations per packed collision call (straight lines, validation); >= 2048."""
 
     def __post_init__(self):
-        ints = ("batch_size", "max_iters", "refill_every", "max_attempts")
+        ints = ("batch_size", "max_iters", "refill_every", "max_attempts", "shortcut_patience")
         for name in ints:
             v = getattr(self, name)
             if not isinstance(v, (int, np.integer)) or v < 1:
@@ -149,7 +155,14 @@ class BatchedPlannerConfig:
             raise InvalidConfig(
                 f"BatchedPlannerConfig.shortcut_rounds must be >= 0, got {self.shortcut_rounds!r}"
             )
-        for name in ("step", "connect_max", "resolution", "shortcut_max", "validate_resolution"):
+        for name in (
+            "step",
+            "connect_max",
+            "resolution",
+            "shortcut_max",
+            "shortcut_resolution",
+            "validate_resolution",
+        ):
             v = getattr(self, name)
             if not isinstance(v, (int, float)) or not math.isfinite(v) or v <= 0:
                 raise InvalidConfig(
@@ -377,7 +390,39 @@ def check_segments(check_fn: CheckFn, a, b, n, k_max: int, active, include_start
     return jnp.where(coll.any(axis=1), first, n + 1)
 
 
-def check_edges_packed(check_fn: CheckFn, a, b, n, active, capacity: int):
+def _refine(m, skip: int):
+    """Index ``k`` of the ``m``-th point (1-based) of a ``skip``-fold refinement that leaves out the
+    multiples of ``skip`` (the points a coarse pass checked already)."""
+    return m + (m - 1) // (skip - 1)
+
+
+def check_segments_refined(check_fn: CheckFn, a, b, n, k_max: int, active, skip: int):
+    """Second, fine pass over segments a coarse pass of ``n`` intervals found free.
+
+    Checks the points ``a + (k / (skip n)) (b - a)`` for ``k = 1..skip n - 1`` that are not
+    multiples of ``skip``, so both passes together check every ``k / (skip n)``.
+
+    Args:
+        a, b: (S, 7) segment ends.
+        n: (S,) int32 coarse intervals, 1 <= n <= k_max.
+        k_max: static upper bound of ``n``.
+        active: (S,) bool segments to check.
+        skip: refinement factor >= 2.
+
+    Returns:
+        (S,) bool, True when a fine point collides.
+    """
+    ms = jnp.arange(1, (skip - 1) * k_max + 1, dtype=jnp.int32)
+    s = a.shape[0]
+    mask = active[:, None] & (ms[None, :] <= (skip - 1) * n[:, None])
+    t = _refine(ms, skip)[None, :] / (skip * jnp.maximum(n[:, None], 1))
+    t = jnp.minimum(t, 1.0)
+    pts = a[:, None, :] + t[..., None] * (b - a)[:, None, :]
+    coll = check_fn(pts.reshape(-1, a.shape[1]), mask.reshape(-1)).reshape(s, ms.shape[0]) & mask
+    return coll.any(axis=1)
+
+
+def check_edges_packed(check_fn: CheckFn, a, b, n, active, capacity: int, skip: int = 0):
     """Check E edges (points ``k = 1..n``) packed densely into calls of ``capacity`` points.
 
     Each pass takes the unchecked edges in order while their points fit; an edge is always checked
@@ -385,15 +430,19 @@ def check_edges_packed(check_fn: CheckFn, a, b, n, active, capacity: int):
 
     Args:
         a, b: (E, 7) edge ends.
-        n: (E,) int32 points per edge, 1 <= n <= capacity.
+        n: (E,) int32 intervals per edge, 1 <= n and n * max(1, skip - 1) <= capacity.
         active: (E,) bool edges to check.
         capacity: static points per collision call.
+        skip: 0 checks ``k / n`` for ``k = 1..n``; ``skip >= 2`` is the fine pass after a coarse
+            one: the points ``k / (skip n)``, ``k = 1..skip n - 1``, that are not multiples of
+            ``skip``.
 
     Returns:
         (E,) bool, True when some point of the edge collides (False for inactive edges).
     """
     e = a.shape[0]
-    n = jnp.where(active, n, 0)
+    div = n * skip if skip else n
+    n = jnp.where(active, n * (skip - 1) if skip else n, 0)
     f = jnp.arange(capacity, dtype=jnp.int32)
 
     def cond(c):
@@ -409,7 +458,9 @@ def check_edges_packed(check_fn: CheckFn, a, b, n, active, capacity: int):
         total = cum_t[-1]
         edge = jnp.clip(jnp.searchsorted(cum_t, f, side="right"), 0, e - 1)
         k = f - (cum_t[edge] - ni[edge]) + 1
-        t = k / jnp.maximum(ni[edge], 1)
+        if skip:
+            k = _refine(k, skip)
+        t = jnp.minimum(k / jnp.maximum(div[edge], 1), 1.0)
         pts = a[edge] + t[:, None] * (b[edge] - a[edge])
         valid = f < total
         coll = check_fn(pts, valid) & valid
@@ -627,7 +678,7 @@ def _propose_shortcut(
         & (ell <= cfg.shortcut_max)
         & (ib < length)
     )
-    n = _n_intervals(ell, cfg.resolution, k_sc)
+    n = _n_intervals(ell, 4 * cfg.shortcut_resolution, k_sc)
     return _Proposal(ia, ta, ib, tb, ca, cb, useful, n)
 
 
@@ -663,7 +714,7 @@ def _straight_stage(check_fn, cfg: BatchedPlannerConfig, starts, goals, valid, f
     length = jnp.linalg.norm(goals - starts, axis=1)
     # Coarse first (4x the validation spacing), so that a blocked line costs a quarter of its
     # points; the survivors are then checked at the validation spacing and need no second check.
-    n_coarse = _n_intervals(length, 4 * cfg.validate_resolution, cfg.check_block)
+    n_coarse = _n_intervals(length, 4 * cfg.validate_resolution, cfg.check_block // 3)
     a = jnp.concatenate([starts, goals, starts])
     bb = jnp.concatenate([starts, goals, goals])
     n = jnp.concatenate([jnp.ones(nq, jnp.int32), jnp.ones(nq, jnp.int32), n_coarse])
@@ -671,8 +722,9 @@ def _straight_stage(check_fn, cfg: BatchedPlannerConfig, starts, goals, valid, f
     blocked = check_edges_packed(check_fn, a, bb, n, active, cfg.check_block).reshape(3, nq)
     endpoint_bad = valid & (blocked[0] | blocked[1])
     candidate = valid & ~endpoint_bad & ~blocked[2] & ~force_rrt
-    n_fine = _n_intervals(length, cfg.validate_resolution, cfg.check_block)
-    fine_blocked = check_edges_packed(check_fn, starts, goals, n_fine, candidate, cfg.check_block)
+    fine_blocked = check_edges_packed(
+        check_fn, starts, goals, n_coarse, candidate, cfg.check_block, skip=4
+    )
     return endpoint_bad, candidate & ~fine_blocked
 
 
@@ -773,24 +825,30 @@ def _rrt_stage(
 def _shortcut_block(check_fn, cfg: BatchedPlannerConfig, paths, lengths, keys):
     """``shortcut_rounds`` shortcut rounds of a block of paths (M, P, 7) (keys (M, 2) raw)."""
     p_max = paths.shape[1]
-    k_sc = int(math.ceil(cfg.shortcut_max / cfg.resolution - 1e-9))
+    k_sc = int(math.ceil(cfg.shortcut_max / (4 * cfg.shortcut_resolution) - 1e-9))
     paths, lengths = jax.vmap(_dedupe)(paths, lengths)
 
     def round_(r, c):
-        paths, lengths, keys = c
+        paths, lengths, keys, fails = c
         ks = jax.vmap(lambda k: jax.random.split(jax.random.wrap_key_data(k)))(keys)
         vertex_mode = (r % 2) == 0
         prop = jax.vmap(lambda p, n, k: _propose_shortcut(p, n, k, vertex_mode, cfg, k_sc, p_max))(
             paths, lengths, ks[:, 1]
         )
-        first = check_segments(
-            check_fn, prop.ca, prop.cb, prop.n, k_sc, prop.useful, include_start=True
-        )
-        ok = prop.useful & (first > prop.n)
+        # Coarse first (4x the spacing), then the rest of the points of the survivors only.
+        live = prop.useful & (fails < cfg.shortcut_patience)
+        first = check_segments(check_fn, prop.ca, prop.cb, prop.n, k_sc, live, include_start=True)
+        coarse_ok = live & (first > prop.n)
+        fine_hit = check_segments_refined(check_fn, prop.ca, prop.cb, prop.n, k_sc, coarse_ok, 4)
+        ok = coarse_ok & ~fine_hit
         paths, lengths = jax.vmap(_apply_shortcut)(paths, lengths, prop, ok)
-        return paths, lengths, jax.random.key_data(ks[:, 0])
+        fails = jnp.where(ok, 0, fails + 1)
+        return paths, lengths, jax.random.key_data(ks[:, 0]), fails
 
-    paths, lengths, _ = jax.lax.fori_loop(0, cfg.shortcut_rounds, round_, (paths, lengths, keys))
+    fails = jnp.zeros(paths.shape[0], jnp.int32)
+    paths, lengths, _, _ = jax.lax.fori_loop(
+        0, cfg.shortcut_rounds, round_, (paths, lengths, keys, fails)
+    )
     return jax.vmap(_dedupe)(paths, lengths)
 
 
