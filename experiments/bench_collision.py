@@ -15,8 +15,11 @@ On a CPU the default batch sizes are small (MJX is hundreds of times slower ther
 from __future__ import annotations
 
 import os
+from importlib.metadata import version as _version
 
-os.environ.setdefault("XLA_FLAGS", "--xla_cpu_use_fusion_emitters=false")
+# About 100x faster MJX on a CPU (LEADS.md); jaxlib 0.11 no longer knows the flag and aborts.
+if tuple(int(v) for v in _version("jaxlib").split(".")[:2]) < (0, 11):
+    os.environ.setdefault("XLA_FLAGS", "--xla_cpu_use_fusion_emitters=false")
 
 import argparse  # noqa: E402
 import json  # noqa: E402

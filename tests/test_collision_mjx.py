@@ -1,8 +1,11 @@
 """Tests of the vectorized collision kernel against MuJoCo C, and of its geometry."""
 
 import os
+from importlib.metadata import version as _version
 
-os.environ.setdefault("XLA_FLAGS", "--xla_cpu_use_fusion_emitters=false")
+# About 100x faster MJX on a CPU (LEADS.md); jaxlib 0.11 no longer knows the flag and aborts.
+if tuple(int(v) for v in _version("jaxlib").split(".")[:2]) < (0, 11):
+    os.environ.setdefault("XLA_FLAGS", "--xla_cpu_use_fusion_emitters=false")
 
 import jax  # noqa: E402
 import jax.numpy as jnp  # noqa: E402
