@@ -41,6 +41,7 @@ from the returned paths.
 
 from __future__ import annotations
 
+import contextlib
 import math
 import time
 from collections.abc import Callable
@@ -129,6 +130,8 @@ class BatchedPlannerConfig:
     """Iterations between handing out finished slots and refilling them with queued queries."""
     shortcut_rounds: int = 40
     """Random shortcut attempts per path (even rounds vertex to vertex, odd ones between points)."""
+    shortcut_batch: int = 1024
+    """Paths shortcut together (the stage loops over blocks of this many)."""
     shortcut_patience: int = 12
     """A path stops shortcutting after this many attempts in a row that failed or gained nothing."""
     shortcut_max: float = 2.0
@@ -144,7 +147,14 @@ class BatchedPlannerConfig:
     """Most configurations per packed collision call (straight lines, validation); >= 2048."""
 
     def __post_init__(self):
-        ints = ("batch_size", "max_iters", "refill_every", "max_attempts", "shortcut_patience")
+        ints = (
+            "batch_size",
+            "max_iters",
+            "refill_every",
+            "max_attempts",
+            "shortcut_patience",
+            "shortcut_batch",
+        )
         for name in ints:
             v = getattr(self, name)
             if not isinstance(v, (int, np.integer)) or v < 1:
@@ -284,16 +294,22 @@ def mujoco_check_fn(checkers, lower=JOINT_LOWER, upper=JOINT_UPPER) -> CheckFn:
 
 
 def kernel_check_fn(
-    check_config, params, finger: float = FINGER_MAX, block: int = 131072
+    check_config, params, finger: float = FINGER_MAX, chunk: int = 16384, compact: bool = True
 ) -> CheckFn:
     """The GPU backend: a jittable per-configuration kernel vmapped over the rows.
+
+    With ``compact`` the active rows are gathered to the front and only ``ceil(n_active / chunk)``
+    chunks of ``chunk`` rows are evaluated (a loop with a data-dependent trip count), so the cost
+    follows the real work: padding rows, finished query slots and points beyond a short edge cost
+    nothing, as they do on the CPU backend.
 
     Args:
         check_config: ``check_config(params, q (7,), finger, attach_T) -> (collides, signed_distance)``
             (``mjx_reorient.collision_mjx.check_config``).
         params: the kernel's parameter pytree (``collision_mjx.make_sphere_kernel(scene)``).
         finger: opening of each finger in [m] during the motion.
-        block: most rows evaluated at once (bounds memory); larger calls are split with ``lax.map``.
+        chunk: rows evaluated per kernel call (bounds memory).
+        compact: skip inactive rows (else every row is evaluated, in ``lax.map`` chunks).
 
     Returns:
         A :class:`CheckFn` whose ``params`` are the kernel's arrays.
@@ -302,13 +318,25 @@ def kernel_check_fn(
     def fn(p, q, active):
         one = jax.vmap(lambda x: check_config(p, x, finger, None)[0])
         n = q.shape[0]
-        if n <= block:
-            return one(q) & active
-        nb = -(-n // block)
-        pad = nb * block - n
-        qp = jnp.concatenate([q, jnp.broadcast_to(q[:1], (pad, q.shape[1]))]) if pad else q
-        out = jax.lax.map(one, qp.reshape(nb, block, q.shape[1])).reshape(-1)[:n]
-        return out & active
+        c = min(chunk, n)
+        nb = -(-n // c)
+        if not compact:
+            pad = nb * c - n
+            qp = jnp.concatenate([q, jnp.broadcast_to(q[:1], (pad, q.shape[1]))]) if pad else q
+            out = jax.lax.map(one, qp.reshape(nb, c, q.shape[1])).reshape(-1)[:n]
+            return out & active
+        idx = jnp.nonzero(active, size=nb * c, fill_value=0)[0]
+        n_act = jnp.sum(active)
+        qc = q[idx]
+
+        def body(i, out):
+            seg = jax.lax.dynamic_slice_in_dim(qc, i * c, c)
+            return jax.lax.dynamic_update_slice_in_dim(out, one(seg), i * c, 0)
+
+        out = jax.lax.fori_loop(0, (n_act + c - 1) // c, body, jnp.zeros(nb * c, bool))
+        live = jnp.arange(nb * c) < n_act
+        res = jnp.zeros(n, bool).at[jnp.where(live, idx, n)].set(out, mode="drop")
+        return res & active
 
     return CheckFn(fn, params, "gpu")
 
@@ -875,7 +903,7 @@ def _shortcut_stage(
     line = jnp.broadcast_to(goals[:, None, :], paths.shape).at[:, 0].set(starts)
     paths = jnp.where(line_free[:, None, None], line, paths)
     lengths = jnp.where(line_free, 2, jnp.where(need, lengths, 0))
-    m = min(cfg.batch_size, nq)
+    m = min(cfg.shortcut_batch, nq)
     base = jax.random.fold_in(jax.random.wrap_key_data(base_key), 1)
     order = jnp.argsort(~need, stable=True).astype(jnp.int32)
     n_need = jnp.sum(need)
@@ -968,6 +996,8 @@ class BatchedPlanner:
             :func:`kernel_check_fn`) or a plain jittable ``f(Q, active) -> collides``.
         config: planner settings.
         lower, upper: (7,) joint limits in [rad] for sampling; the Panda's by default.
+        device: a ``jax.Device`` to run on (e.g. the host CPU for the MuJoCo C backend on a GPU
+            machine); default JAX's default device.
 
     The jitted stages are compiled once per queue size bucket (``batch_size * 2**k``); the time is
     reported as ``timing['compile_s']`` of the call that compiled.
@@ -979,6 +1009,7 @@ class BatchedPlanner:
         config: BatchedPlannerConfig = BatchedPlannerConfig(),
         lower: np.ndarray = JOINT_LOWER,
         upper: np.ndarray = JOINT_UPPER,
+        device=None,
     ):
         if not isinstance(check_fn, CheckFn):
             check_fn = CheckFn.from_function(check_fn)
@@ -988,6 +1019,7 @@ class BatchedPlanner:
             )
         self.config = config
         self.check_fn = check_fn
+        self.device = device
         self._lower64 = np.asarray(lower, dtype=np.float64)
         self._upper64 = np.asarray(upper, dtype=np.float64)
         self.lower = self._lower64.astype(np.float32)
@@ -1102,7 +1134,12 @@ class BatchedPlanner:
             k = np.asarray(
                 jax.random.key_data(jax.random.fold_in(jax.random.wrap_key_data(key), attempt))
             )
-            out = self._plan_once(prm, nq, qs[todo], qg[todo], ids[todo], force[todo], k, timing)
+            with contextlib.ExitStack() as stack:
+                if self.device is not None:
+                    stack.enter_context(jax.default_device(self.device))
+                out = self._plan_once(
+                    prm, nq, qs[todo], qg[todo], ids[todo], force[todo], k, timing
+                )
             ok, st, it, p, ln = out
             iterations[todo] += it
             status[todo] = st

@@ -37,7 +37,7 @@ import math
 import os
 import subprocess
 import time
-from dataclasses import dataclass, field, fields
+from dataclasses import dataclass, field, fields, replace
 from pathlib import Path
 
 import numpy as np
@@ -430,12 +430,16 @@ class _Labeller:
         self.scenes = _Scenes(cfg, backend)
         self.planner = BatchedPlanner(self.scenes.check, cfg.planner)
         self._cpu_planner: BatchedPlanner | None = None
-        self.timing = dict(ik_s=0.0, plan_s=0.0, compile_s=0.0, verify_s=0.0)
-        self.counts = dict(dense_rejected=0, replanned_on_cpu=0)
+        self.timing = dict(ik_s=0.0, plan_s=0.0, compile_s=0.0, verify_s=0.0, fallback_s=0.0)
+        self.counts = dict(dense_rejected=0, replanned_on_cpu=0, rescued_on_cpu=0)
 
     def _cpu(self) -> BatchedPlanner:
+        """The MuJoCo C planner for the GPU backend's second opinions, on the host's CPU."""
         if self._cpu_planner is None:
-            self._cpu_planner = BatchedPlanner(self.scenes.cpu, self.cfg.planner)
+            import jax
+
+            cfg = replace(self.cfg.planner, batch_size=min(256, self.cfg.planner.batch_size))
+            self._cpu_planner = BatchedPlanner(self.scenes.cpu, cfg, device=jax.devices("cpu")[0])
         return self._cpu_planner
 
     def chunk(self, k: int) -> dict:
@@ -497,22 +501,34 @@ class _Labeller:
         }
 
     def _verify(self, s, res, qs, qg, ids, ok, cost, plen):
-        """Dense MuJoCo C check of the GPU paths; failures are planned again on MuJoCo C."""
+        """GPU results checked against MuJoCo C: each path densely (0.01 rad, the project's padded
+        checker); every query that failed on the kernel or whose path fails the dense check is
+        planned again on the MuJoCo C backend, whose answer is final. So a GPU label is never a
+        path MuJoCo C rejects, nor a failure caused only by the kernel's conservative padding."""
         t0 = time.perf_counter()
         checker = self.scenes.checkers[s]
-        bad = [j for j in np.flatnonzero(ok) if not checker.check_path(res.path(j), 0.01)]
+        idx = np.flatnonzero(ok)
+        dense = [checker.densify(res.path(j), 0.01) for j in idx]
+        if dense:
+            valid = checker.is_valid_batch(np.concatenate(dense))
+            ends = np.cumsum([len(d) for d in dense])
+            path_ok = np.array([v.all() for v in np.split(valid, ends[:-1])])
+        else:
+            path_ok = np.zeros(0, bool)
         self.timing["verify_s"] += time.perf_counter() - t0
-        if not bad:
+        self.counts["dense_rejected"] += int(np.sum(~path_ok))
+        redo = np.concatenate([idx[~path_ok], np.flatnonzero(~ok)]).astype(int)
+        if len(redo) == 0:
             return ok, cost, plen
-        bad = np.array(bad)
-        self.counts["dense_rejected"] += len(bad)
         t0 = time.perf_counter()
         again = self._cpu().plan(
-            qs[bad], qg[bad], seed=self.cfg.seed, query_ids=ids[bad], params=np.int32(s)
+            qs[redo], qg[redo], seed=self.cfg.seed, query_ids=ids[redo], params=np.int32(s)
         )
-        self.timing["plan_s"] += time.perf_counter() - t0
-        self.counts["replanned_on_cpu"] += len(bad)
-        ok[bad], cost[bad], plen[bad] = again.success, again.cost, again.path_len
+        self.timing["fallback_s"] += time.perf_counter() - t0
+        self.timing["compile_s"] += again.timing["compile_s"]
+        self.counts["replanned_on_cpu"] += len(redo)
+        self.counts["rescued_on_cpu"] += int(np.sum(again.success & ~ok[redo]))
+        ok[redo], cost[redo], plen[redo] = again.success, again.cost, again.path_len
         return ok, cost, plen
 
 

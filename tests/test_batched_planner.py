@@ -6,6 +6,7 @@ import os
 
 os.environ.setdefault("XLA_FLAGS", "--xla_cpu_use_fusion_emitters=false")
 
+import jax  # noqa: E402
 import jax.numpy as jnp  # noqa: E402
 import numpy as np  # noqa: E402
 import pytest  # noqa: E402
@@ -221,3 +222,16 @@ def test_plans_around_an_analytic_wall():
         assert not np.asarray(wall(jnp.asarray(dense), jnp.ones(len(dense), bool))).any()
         crossing = dense[np.abs(dense[:, 0]) < 0.2]
         assert np.all(crossing[:, 1] >= 0.3)
+
+
+@pytest.mark.parametrize("compact", [True, False])
+def test_kernel_backend_checks_only_active_rows_in_chunks(compact):
+    def check_config(threshold, q, finger, attach):
+        return q[0] > threshold, threshold - q[0]
+
+    fn = bp.kernel_check_fn(check_config, jnp.float32(0.2), chunk=7, compact=compact)
+    rng = np.random.default_rng(0)
+    q = jnp.asarray(rng.uniform(-1, 1, (50, 7)), jnp.float32)
+    active = jnp.asarray(rng.uniform(size=50) < 0.4)
+    got = np.asarray(jax.jit(lambda q, a: fn(q, a))(q, active))
+    assert np.array_equal(got, (np.asarray(q)[:, 0] > 0.2) & np.asarray(active))
