@@ -8,7 +8,6 @@ OUT ?= out/demo
 
 export MUJOCO_GL ?= osmesa
 export PYOPENGL_PLATFORM ?= osmesa
-export XLA_FLAGS ?= --xla_cpu_use_fusion_emitters=false
 
 .PHONY: install demo test test-slow format check clean system-deps
 

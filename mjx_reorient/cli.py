@@ -15,8 +15,7 @@ from pathlib import Path
 
 os.environ.setdefault("MUJOCO_GL", "osmesa")
 os.environ.setdefault("PYOPENGL_PLATFORM", os.environ["MUJOCO_GL"])
-os.environ.setdefault("XLA_FLAGS", "--xla_cpu_use_fusion_emitters=false")
-
+import mjx_reorient.xla_flags  # noqa: E402,F401  (before anything imports jax)
 from mjx_reorient.errors import ReorientError  # noqa: E402
 
 __all__ = ["main"]
