@@ -220,7 +220,9 @@ def main() -> None:
     main_res, main_n = None, 0
     if args.n_cpu:
         planner = bp.BatchedPlanner(
-            bp.mujoco_check_fn(checker), replace(pcfg, batch_size=args.batch_cpu)
+            bp.mujoco_check_fn(checker),
+            replace(pcfg, batch_size=args.batch_cpu),
+            device=jax.devices("cpu")[0],  # the host CPU, also on a GPU machine
         )
         checker.reset_stats()
         res, row = run_batched(planner, qs[: args.n_cpu], qg[: args.n_cpu], warmup=False)

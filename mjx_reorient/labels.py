@@ -428,7 +428,10 @@ class _Labeller:
     def __init__(self, cfg: LabelConfig, backend: str):
         self.cfg = cfg
         self.scenes = _Scenes(cfg, backend)
-        self.planner = BatchedPlanner(self.scenes.check, cfg.planner)
+        import jax
+
+        cpu = jax.devices("cpu")[0] if backend == "cpu" else None  # MuJoCo C runs on the host
+        self.planner = BatchedPlanner(self.scenes.check, cfg.planner, device=cpu)
         self._cpu_planner: BatchedPlanner | None = None
         self.timing = dict(ik_s=0.0, plan_s=0.0, compile_s=0.0, verify_s=0.0, fallback_s=0.0)
         self.counts = dict(dense_rejected=0, replanned_on_cpu=0, rescued_on_cpu=0)
