@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import os
+from dataclasses import replace
 
 os.environ.setdefault("XLA_FLAGS", "--xla_cpu_use_fusion_emitters=false")
 
@@ -235,3 +236,11 @@ def test_kernel_backend_checks_only_active_rows_in_chunks(compact):
     active = jnp.asarray(rng.uniform(size=50) < 0.4)
     got = np.asarray(jax.jit(lambda q, a: fn(q, a))(q, active))
     assert np.array_equal(got, (np.asarray(q)[:, 0] > 0.2) & np.asarray(active))
+
+
+@pytest.mark.slow
+def test_results_do_not_depend_on_the_batch_size(checker, queries, result):
+    other = bp.BatchedPlanner(bp.mujoco_check_fn(checker), replace(CFG, batch_size=4))
+    again = other.plan(*queries, seed=0)
+    assert np.array_equal(again.cost, result.cost)
+    assert np.array_equal(again.iterations, result.iterations)
