@@ -32,18 +32,19 @@ import time
 from dataclasses import replace
 from pathlib import Path
 
-os.environ.setdefault("XLA_FLAGS", "--xla_cpu_use_fusion_emitters=false")
+import mjx_reorient.xla_flags  # noqa: F401  (before jax: the CPU XLA flag, only for jaxlib < 0.11)
 
-import jax  # noqa: E402
-import numpy as np  # noqa: E402
-from scipy.stats import spearmanr  # noqa: E402
+# isort: split
+import jax
+import numpy as np
+from scipy.stats import spearmanr
 
-from mjx_reorient import batched_planner as bp  # noqa: E402
-from mjx_reorient import ik, labels  # noqa: E402
-from mjx_reorient.collision import CollisionChecker  # noqa: E402
-from mjx_reorient.geometry import pose_to_matrix  # noqa: E402
-from mjx_reorient.problem import SampleConfig, sample_problem  # noqa: E402
-from mjx_reorient.scene import Scene  # noqa: E402
+from mjx_reorient import batched_planner as bp
+from mjx_reorient import ik, labels
+from mjx_reorient.collision import CollisionChecker
+from mjx_reorient.geometry import pose_to_matrix
+from mjx_reorient.problem import SampleConfig, sample_problem
+from mjx_reorient.scene import Scene
 
 
 def make_queries(scene, checker, problem, n: int, seed: int, hard_fraction: float):

@@ -2,25 +2,22 @@
 
 from __future__ import annotations
 
-import os
 from dataclasses import replace
 
-os.environ.setdefault("XLA_FLAGS", "--xla_cpu_use_fusion_emitters=false")
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
-import jax  # noqa: E402
-import jax.numpy as jnp  # noqa: E402
-import numpy as np  # noqa: E402
-import pytest  # noqa: E402
-from hypothesis import given, settings  # noqa: E402
-from hypothesis import strategies as st  # noqa: E402
-
-from mjx_reorient import batched_planner as bp  # noqa: E402
-from mjx_reorient import costs  # noqa: E402
-from mjx_reorient.collision import CollisionChecker  # noqa: E402
-from mjx_reorient.errors import InvalidConfig  # noqa: E402
-from mjx_reorient.problem import sample_problem  # noqa: E402
-from mjx_reorient.robot import HOME_Q, JOINT_LOWER, JOINT_UPPER  # noqa: E402
-from mjx_reorient.scene import Scene  # noqa: E402
+from mjx_reorient import batched_planner as bp
+from mjx_reorient import costs
+from mjx_reorient.collision import CollisionChecker
+from mjx_reorient.errors import InvalidConfig
+from mjx_reorient.problem import sample_problem
+from mjx_reorient.robot import HOME_Q, JOINT_LOWER, JOINT_UPPER
+from mjx_reorient.scene import Scene
 
 CFG = bp.BatchedPlannerConfig(batch_size=16, max_iters=120, check_block=16384)
 

@@ -2,21 +2,17 @@
 
 from __future__ import annotations
 
-import os
+import json
+import shutil
+from dataclasses import replace
 
-os.environ.setdefault("XLA_FLAGS", "--xla_cpu_use_fusion_emitters=false")
+import numpy as np
+import pytest
+from scipy.spatial.transform import Rotation
 
-import json  # noqa: E402
-import shutil  # noqa: E402
-from dataclasses import replace  # noqa: E402
-
-import numpy as np  # noqa: E402
-import pytest  # noqa: E402
-from scipy.spatial.transform import Rotation  # noqa: E402
-
-from mjx_reorient import costs, labels  # noqa: E402
-from mjx_reorient.batched_planner import BatchedPlannerConfig  # noqa: E402
-from mjx_reorient.errors import InvalidConfig  # noqa: E402
+from mjx_reorient import costs, labels
+from mjx_reorient.batched_planner import BatchedPlannerConfig
+from mjx_reorient.errors import InvalidConfig
 
 # The CLI builds its planner settings as replace(BatchedPlannerConfig(), batch_size, max_iters);
 # the tests use the same so that one compiled planner serves them all.
