@@ -50,6 +50,7 @@ from mjx_reorient.geometry import (
     quat_to_matrix,
     rotation_angle,
 )
+from mjx_reorient.jsonio import read_json
 from mjx_reorient.problem import Problem, load_problem, save_problem
 
 __all__ = [
@@ -478,14 +479,7 @@ def load_plan(path: str | Path) -> tuple[Plan, Problem]:
             fields, wrong shapes, NaN, an unknown step kind, or a missing or invalid problem file.
     """
     path = Path(path)
-    try:
-        text = path.read_text()
-    except OSError as e:
-        raise _fail(f"cannot read plan file {path}: {e.strerror}") from None
-    try:
-        data = json.loads(text)
-    except json.JSONDecodeError as e:
-        raise _fail(f"{path}: not valid JSON ({e.msg} at line {e.lineno})") from None
+    data = read_json(path, "plan file", InvalidPlan)
     try:
         plan = Plan.from_dict(data)
     except InvalidPlan as e:

@@ -22,6 +22,7 @@ from mjx_reorient import objects as objlib
 from mjx_reorient import placements
 from mjx_reorient.errors import InvalidMesh, InvalidPose, InvalidProblem
 from mjx_reorient.geometry import check_pose, pose_to_matrix
+from mjx_reorient.jsonio import read_json
 
 __all__ = [
     "FORMAT",
@@ -351,14 +352,7 @@ def load_problem(path: str | Path, validate: bool = True) -> Problem:
         InvalidProblem: the file is missing, not JSON, or not a valid problem (one-line message).
     """
     path = Path(path)
-    try:
-        text = path.read_text()
-    except OSError as e:
-        raise InvalidProblem(f"cannot read problem file {path}: {e.strerror}") from None
-    try:
-        data = json.loads(text)
-    except json.JSONDecodeError as e:
-        raise InvalidProblem(f"{path}: not valid JSON ({e.msg} at line {e.lineno})") from None
+    data = read_json(path, "problem file", InvalidProblem)
     try:
         return problem_from_dict(data, base_dir=path.parent, validate=validate)
     except InvalidProblem as e:
