@@ -139,7 +139,7 @@ def _grasp(scene: Scene, seed: int) -> np.ndarray:
 
 
 def _time_c_loop(scene: Scene, Q: np.ndarray) -> dict:
-    m = cm._robot_only_model(scene)
+    m = cm.robot_contact_model(scene)
     d = mujoco.MjData(m)
     d.qpos[:] = scene.data.qpos
     arm, fing = scene.arm_qpos, scene.finger_qpos
@@ -164,7 +164,7 @@ def _time_c_loop(scene: Scene, Q: np.ndarray) -> dict:
 def _time_mujoco_batch(scene: Scene, Q: np.ndarray, nsim: int, nthread: int) -> dict:
     from mujoco import batch as mjbatch
 
-    m = cm._robot_only_model(scene)
+    m = cm.robot_contact_model(scene)
     b = mjbatch.Batch(m, nsim, nthread)
     qpos = b.bind("qpos")
     base = scene.data.qpos.copy()

@@ -59,6 +59,7 @@ __all__ = [
     "set_object_pose",
     "check_config",
     "BatchChecker",
+    "robot_contact_model",
     "make_contact_model",
     "mjx_contact_check",
     "ReferenceChecker",
@@ -704,9 +705,35 @@ def _sdf_box(p: jax.Array, pos: jax.Array, rot: jax.Array, half: jax.Array) -> j
     return outside + inside
 
 
+PLANE_CHUNK = 16
+"""Planes evaluated per step of :func:`_sdf_planes`'s scan."""
+
+
 def _sdf_planes(p: jax.Array, planes: jax.Array) -> jax.Array:
-    """Lower bound of the signed distance of points ``p`` (..., 3) to polytopes (..., P, 4)."""
-    return jnp.max(_dot(p[..., None, :], planes[..., :3]) - planes[..., 3], axis=-1)
+    """Lower bound of the signed distance of points ``p`` (..., 3) to polytopes (..., P, 4).
+
+    A scan over chunks of :data:`PLANE_CHUNK` planes keeping the running max: one fused
+    reduction over all planes compiled for minutes on an H100 (XLA's reduction emitter), while
+    the scan compiles in seconds and needs no (points x planes) intermediate.
+    """
+    n_planes = planes.shape[-2]
+    n = -(-n_planes // PLANE_CHUNK)
+    extra = n * PLANE_CHUNK - n_planes
+    if extra:
+        filler = jnp.broadcast_to(
+            jnp.array([0.0, 0.0, 0.0, FAR], planes.dtype), planes.shape[:-2] + (extra, 4)
+        )
+        planes = jnp.concatenate([planes, filler], axis=-2)
+    chunks = planes.reshape(planes.shape[:-2] + (n, PLANE_CHUNK, 4))
+    chunks = jnp.moveaxis(chunks, -3, 0)  # (n, ..., PLANE_CHUNK, 4)
+    shape = jnp.broadcast_shapes(p.shape[:-1], planes.shape[:-2])
+    pb = p[..., None, :]
+
+    def step(acc, pl):
+        return jnp.maximum(acc, jnp.max(_dot(pb, pl[..., :3]) - pl[..., 3], axis=-1)), None
+
+    acc, _ = jax.lax.scan(step, jnp.full(shape, -FAR, p.dtype), chunks)
+    return acc
 
 
 def _box_radius(axes: jax.Array, rot: jax.Array, half: jax.Array) -> jax.Array:
@@ -1006,8 +1033,14 @@ class ContactModel:
     """(2,) int qpos addresses of the finger joints."""
 
 
-def _robot_only_model(scene) -> mujoco.MjModel:
-    """A copy of the scene's model in which only pairs involving a robot geom collide."""
+def robot_contact_model(scene) -> mujoco.MjModel:
+    """A copy of the scene's model in which only pairs involving a robot geom collide.
+
+    Obstacles (table, clutter, the object at rest) keep their conaffinity but lose their contype,
+    so obstacle-obstacle pairs (the object resting on the table) are never tested; ``ncon > 0``
+    then means "the robot touches something". Used by the MJX-contact backend and the MuJoCo C
+    throughput benchmarks.
+    """
     m = copy.copy(scene.model)
     robot_set = set(int(g) for g in scene.robot_geoms)
     robot_bits = int(np.bitwise_or.reduce(m.geom_contype[list(robot_set)]))
@@ -1021,7 +1054,7 @@ def _robot_only_model(scene) -> mujoco.MjModel:
 
 def make_contact_model(scene) -> ContactModel:
     """The MJX-contact backend's arrays: the scene with only robot-involving pairs colliding."""
-    m = _robot_only_model(scene)
+    m = robot_contact_model(scene)
     mx = mjx.put_model(m)
     return ContactModel(
         mjx_model=mx,
