@@ -71,7 +71,7 @@ class BenchConfig:
     mjx_agreement_configs: int | None = None
     """Of these, how many also go through the MJX-contact backend (default: all on a GPU, 2048
     on a CPU)."""
-    padding: float = 0.005
+    padding: float = 0.002
     """The kernel's default padding [m]; agreement is reported at this padding and at 0."""
     skip_mjx: bool = False
     """Leave out the MJX-contact backend (its CPU compile takes about a minute)."""

@@ -441,7 +441,7 @@ def _robot_kinematics_model(scene) -> tuple[mujoco.MjModel, dict[int, int]]:
 
 def make_sphere_kernel(
     scene,
-    padding: float = 0.005,
+    padding: float = 0.002,
     *,
     self_padding: float = 0.0,
     capsule_tolerance: float = 0.001,
@@ -454,6 +454,8 @@ def make_sphere_kernel(
     Args:
         scene: a :class:`mjx_reorient.scene.Scene`; its ``data`` gives the obstacles' poses.
         padding: safety margin [m] between the robot (or the carried object) and obstacles, >= 0.
+            2 mm keeps false alarms under 1% of free configurations (0.66% on 80k sampled
+            configurations, BENCHMARKS.md; 5 mm gave 1.43%) and missed no contact.
         self_padding: safety margin [m] between robot links, >= 0. Zero by default: at joint4's
             upper limit the model's link3 and link5 capsules come within 1-2 mm of each other,
             so a self margin rejects a band of the joint range that MuJoCo C calls free.
