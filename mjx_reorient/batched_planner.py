@@ -6,7 +6,7 @@ collision; rows with ``active == False`` are padding and must come back False), 
 :class:`CheckFn` whose parameters (a scene index, kernel arrays) are an argument of the jitted
 planner. Two backends build it:
 
-* :func:`mujoco_check_fn` (CPU): MuJoCo C through ``jax.pure_callback`` into
+* :func:`mujoco_check_fn` (CPU): MuJoCo C through a host callback into
   ``CollisionChecker.is_valid_batch``; only the active rows are checked, so padding is free.
 * :func:`kernel_check_fn` (GPU): a jittable sphere kernel (``collision_mjx.check_config``)
   vmapped over the rows, in blocks of ``block`` rows to bound memory.
@@ -35,14 +35,17 @@ stages on the device:
 Randomness is per query: the key of query ``i`` is ``fold_in(key, query_ids[i])``, split for
 every draw. A query's result therefore depends only on the key, its id and its start/goal, not on
 the batch size, the other queries or the refill schedule (the collision checks are exact per
-configuration). Costs are the paper's (:mod:`mjx_reorient.costs`), computed on the host in float64
-from the returned paths.
+configuration). That makes the queries data parallel: with a ``mesh`` (``sharding.query_mesh``)
+the queue is split over the mesh's devices and every stage runs per device under ``shard_map``,
+with ``batch_size`` slots on each device, and the results equal those of one device. Costs are
+the paper's (:mod:`mjx_reorient.costs`), computed on the host in float64 from the returned paths.
 """
 
 from __future__ import annotations
 
 import contextlib
 import math
+import threading
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -51,8 +54,9 @@ from typing import Any, NamedTuple
 import jax
 import jax.numpy as jnp
 import numpy as np
+from jax.experimental.buffer_callback import buffer_callback
 
-from mjx_reorient import costs
+from mjx_reorient import costs, sharding
 from mjx_reorient.errors import InvalidConfig
 from mjx_reorient.robot import FINGER_MAX, JOINT_LOWER, JOINT_UPPER
 
@@ -258,7 +262,7 @@ class BatchedPlanResult:
 
 
 def mujoco_check_fn(checkers, lower=JOINT_LOWER, upper=JOINT_UPPER) -> CheckFn:
-    """The CPU backend: MuJoCo C through ``jax.pure_callback``.
+    """The CPU backend: MuJoCo C through a host callback.
 
     Args:
         checkers: one object, or a list of them, with ``is_valid_batch(Q (M, 7) float64) -> (M,)
@@ -269,8 +273,16 @@ def mujoco_check_fn(checkers, lower=JOINT_LOWER, upper=JOINT_UPPER) -> CheckFn:
 
     Returns:
         A :class:`CheckFn`; only rows with ``active`` set reach MuJoCo.
+
+    On CPU devices the call is a ``buffer_callback`` that hands MuJoCo XLA's own host buffers;
+    ``jax.pure_callback`` (used on other platforms) first copies its arguments onto CPU device 0,
+    and with several CPU devices (a sharded planner) that copy can wait forever behind device 0's
+    own computation. The callbacks of a sharded planner's devices run concurrently on host
+    threads, while a checker owns one ``MjData`` (and a ``mujoco.batch``, multithreaded itself),
+    so calls into a checker are serialized by a lock.
     """
     checkers = list(checkers) if isinstance(checkers, (list, tuple)) else [checkers]
+    locks = [threading.Lock() for _ in checkers]
     lo = np.asarray(lower, dtype=np.float64)
     hi = np.asarray(upper, dtype=np.float64)
 
@@ -280,15 +292,24 @@ def mujoco_check_fn(checkers, lower=JOINT_LOWER, upper=JOINT_UPPER) -> CheckFn:
         out = np.zeros(len(q), dtype=bool)
         idx = np.flatnonzero(active)
         if len(idx):
-            checker = checkers[int(index)]
+            i = int(index)
             qa = np.clip(q[idx].astype(np.float64), lo, hi)
-            valid = np.asarray(checker.is_valid_batch(qa), dtype=bool)
+            with locks[i]:
+                valid = np.asarray(checkers[i].is_valid_batch(qa), dtype=bool)
             out[idx] = ~valid
         return out
 
+    def host_into(_ctx, out, index, q, active):
+        np.asarray(out)[...] = host(np.asarray(index), np.asarray(q), np.asarray(active))
+
     def fn(index, q, active):
         shape = jax.ShapeDtypeStruct((q.shape[0],), jnp.bool_)
-        return jax.pure_callback(host, shape, index, q, active, vmap_method="sequential")
+        on_cpu = buffer_callback(host_into, shape, vmap_method="sequential")
+
+        def elsewhere(i, x, a):
+            return jax.pure_callback(host, shape, i, x, a, vmap_method="sequential")
+
+        return jax.lax.platform_dependent(index, q, active, cpu=on_cpu, default=elsewhere)
 
     return CheckFn(fn, jnp.zeros((), jnp.int32), "cpu")
 
@@ -998,9 +1019,12 @@ class BatchedPlanner:
         lower, upper: (7,) joint limits in [rad] for sampling; the Panda's by default.
         device: a ``jax.Device`` to run on (e.g. the host CPU for the MuJoCo C backend on a GPU
             machine); default JAX's default device.
+        mesh: a 1-D mesh with axis ``"q"`` (:func:`mjx_reorient.sharding.query_mesh`) to split
+            the queries over its devices, ``batch_size`` slots on each; not with ``device``.
+            The results equal those of one device.
 
-    The jitted stages are compiled once per queue size bucket (``batch_size * 2**k``); the time is
-    reported as ``timing['compile_s']`` of the call that compiled.
+    The jitted stages are compiled once per queue size bucket (``batch_size * 2**k`` per device);
+    the time is reported as ``timing['compile_s']`` of the call that compiled.
     """
 
     def __init__(
@@ -1010,7 +1034,14 @@ class BatchedPlanner:
         lower: np.ndarray = JOINT_LOWER,
         upper: np.ndarray = JOINT_UPPER,
         device=None,
+        mesh=None,
     ):
+        if device is not None and mesh is not None:
+            raise InvalidConfig("BatchedPlanner: give a device or a mesh, not both")
+        if mesh is not None and tuple(mesh.axis_names) != (sharding.QUERY_AXIS,):
+            raise InvalidConfig(
+                f"mesh: expected one axis named {sharding.QUERY_AXIS!r}, got {mesh.axis_names}"
+            )
         if not isinstance(check_fn, CheckFn):
             check_fn = CheckFn.from_function(check_fn)
         if not isinstance(config, BatchedPlannerConfig):
@@ -1020,6 +1051,8 @@ class BatchedPlanner:
         self.config = config
         self.check_fn = check_fn
         self.device = device
+        self.mesh = mesh
+        self.n_shards = 1 if mesh is None else mesh.size
         self._lower64 = np.asarray(lower, dtype=np.float64)
         self._upper64 = np.asarray(upper, dtype=np.float64)
         self.lower = self._lower64.astype(np.float32)
@@ -1036,29 +1069,40 @@ class BatchedPlanner:
         self._bound = bound
         self._lo, self._hi = lo, hi
         self._fns = {
-            "straight": jax.jit(
-                lambda prm, s, g, v, f: _straight_stage(bound(prm), cfg, s, g, v, f)
+            "straight": self._jit(
+                lambda prm, s, g, v, f: _straight_stage(bound(prm), cfg, s, g, v, f), 5
             ),
-            "rrt": jax.jit(
+            "rrt": self._jit(
                 lambda prm, s, g, need, ids, k: _rrt_stage(
                     bound(prm), cfg, lo, hi, s, g, need, ids, k
-                )
+                ),
+                6,
+                key_arg=True,
             ),
-            "validate": jax.jit(
-                lambda prm, p, n, ok, lf: _validate_stage(bound(prm), cfg, p, n, ok, lf)
+            "validate": self._jit(
+                lambda prm, p, n, ok, lf: _validate_stage(bound(prm), cfg, p, n, ok, lf), 5
             ),
         }
         self._compiled: dict = {}
         self.compile_s = 0.0
 
+    def _jit(self, fn, n_args: int, key_arg: bool = False):
+        """Jit a stage ``fn(params, *query_arrays[, key])``; with a mesh it runs per shard."""
+        if self.mesh is None:
+            return jax.jit(fn)
+        rep = (0, n_args - 1) if key_arg else (0,)
+        return jax.jit(sharding.per_shard(fn, self.mesh, rep, n_args))
+
     def _fn(self, name: str):
         if name not in self._fns and name.startswith("shortcut"):
             width = int(name.split(":")[1])
             cfg, bound = self.config, self._bound
-            self._fns[name] = jax.jit(
+            self._fns[name] = self._jit(
                 lambda prm, s, g, p, n, lf, need, ids, k: _shortcut_stage(
                     bound(prm), cfg, width, s, g, p, n, lf, need, ids, k
-                )
+                ),
+                9,
+                key_arg=True,
             )
         return self._fns[name]
 
@@ -1125,7 +1169,8 @@ class BatchedPlanner:
         todo = np.arange(n)
         force = np.zeros(n, bool)
         n_replanned = 0
-        nq = _bucket(n, self.config.batch_size)  # retries reuse it: no new compilation
+        # Queue rows per device; retries reuse it: no new compilation.
+        nq = _bucket(-(-n // self.n_shards), self.config.batch_size)
         for attempt in range(self.config.max_attempts):
             if len(todo) == 0:
                 break
@@ -1206,20 +1251,32 @@ class BatchedPlanner:
         return out
 
     def _plan_once(self, prm, nq, qs, qg, ids, force, key, timing):
-        """One attempt of all four stages on the device (queue padded to ``nq``); host arrays out."""
+        """One attempt of all four stages on the device(s); host arrays out.
+
+        The queue has ``nq`` rows per device; with D devices, query ``j`` sits in row
+        ``j % per`` of device ``j // per`` (``per = ceil(n / D)``), padding after each block.
+        """
         n = len(qs)
-        s = np.zeros((nq, 7), np.float32)
-        g = np.zeros((nq, 7), np.float32)
-        s[:n], g[:n] = qs, qg
-        s[n:], g[n:] = self.lower, self.lower
-        valid = np.zeros(nq, bool)
-        valid[:n] = True
-        f = np.zeros(nq, bool)
-        f[:n] = force
-        kid = np.zeros(nq, np.int32)
-        kid[:n] = ids
-        s, g, valid, f, kid = (jnp.asarray(x) for x in (s, g, valid, f, kid))
-        key = jnp.asarray(key)
+        per = max(1, -(-n // self.n_shards))
+        j = np.arange(n)
+        rows = (j // per) * nq + j % per
+        total = nq * self.n_shards
+        s = np.tile(self.lower, (total, 1))
+        g = np.tile(self.lower, (total, 1))
+        s[rows], g[rows] = qs, qg
+        valid = np.zeros(total, bool)
+        valid[rows] = True
+        f = np.zeros(total, bool)
+        f[rows] = force
+        kid = np.zeros(total, np.int32)
+        kid[rows] = ids
+        if self.mesh is None:
+            s, g, valid, f, kid = (jnp.asarray(x) for x in (s, g, valid, f, kid))
+            key = jnp.asarray(key)
+        else:
+            split, whole = sharding.queries_sharding(self.mesh), sharding.replicated(self.mesh)
+            s, g, valid, f, kid = jax.device_put((s, g, valid, f, kid), split)
+            key, prm = jax.device_put((key, prm), whole)
 
         def stage(name, label, *args):
             t0 = time.perf_counter()
@@ -1243,11 +1300,12 @@ class BatchedPlanner:
 
         t0 = time.perf_counter()
         endpoint_bad, line_free, solved, valid_path, iters, lengths = (
-            np.asarray(x)[:n] for x in (endpoint_bad, line_free, solved, valid_path, iters, lengths)
+            np.asarray(x)[rows]
+            for x in (endpoint_bad, line_free, solved, valid_path, iters, lengths)
         )
         found = line_free | solved
         width = max(2, int(lengths[found].max()) if found.any() else 2)
-        paths = np.asarray(paths[:n, :width], dtype=np.float64)
+        paths = np.asarray(paths[:, :width], dtype=np.float64)[rows]
         status = np.where(
             endpoint_bad,
             Status.ENDPOINT_COLLISION,

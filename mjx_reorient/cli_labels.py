@@ -5,6 +5,10 @@ Example::
     mjx-reorient labels --n 10000 --n-test 2500 --seed 0 --out data/pce
 
 Running the same command again after an interruption continues from the last finished chunk.
+The planner's queries are split over all local devices (``--devices N`` for fewer); with
+``--coordinator HOST:PORT --num-processes P --process-id I`` (or ``--distributed`` to detect the
+cluster) the same command runs on several hosts, each taking every P-th chunk; see README.md,
+"Scaling out over devices and hosts".
 """
 
 from __future__ import annotations
@@ -82,6 +86,24 @@ def register(subparsers) -> None:
     p.add_argument(
         "--max-chunks", type=int, default=None, help="stop after computing this many chunks"
     )
+    p.add_argument(
+        "--devices",
+        type=int,
+        default=None,
+        help="split the planner's queries over this many local devices "
+        "(default: all; CPU devices for --backend cpu); the labels do not depend on it",
+    )
+    g = p.add_argument_group(
+        "several hosts (jax.distributed; each process computes chunks k %% P == I into --out)"
+    )
+    g.add_argument(
+        "--distributed",
+        action="store_true",
+        help="jax.distributed.initialize() with cluster auto-detection (SLURM, Open MPI, ...)",
+    )
+    g.add_argument("--coordinator", default=None, help="HOST:PORT of process 0")
+    g.add_argument("--num-processes", type=int, default=None, help="P, processes in all")
+    g.add_argument("--process-id", type=int, default=None, help="I, this process (0 .. P-1)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.set_defaults(func=cmd_labels)
 
@@ -107,6 +129,8 @@ def config_from_args(args):
             raise InvalidConfig(f"{flag} must be >= 1, got {v}")
     if args.max_chunks is not None and args.max_chunks < 0:
         raise InvalidConfig(f"--max-chunks must be >= 0, got {args.max_chunks}")
+    if args.devices is not None and args.devices < 1:
+        raise InvalidConfig(f"--devices must be >= 1, got {args.devices}")
     planner = replace(BatchedPlannerConfig(), batch_size=args.batch_size, max_iters=args.max_iters)
     return LabelConfig(
         n_train=args.n,
@@ -128,9 +152,30 @@ def cmd_labels(args) -> int:
     out = Path(args.out)
     if out.exists() and not out.is_dir():
         raise InvalidConfig(f"--out {out}: exists and is not a directory")
+    explicit = (args.coordinator, args.num_processes, args.process_id)
+    if args.distributed or any(v is not None for v in explicit):
+        from mjx_reorient.sharding import initialize_distributed
+
+        try:
+            initialize_distributed(*explicit)
+        except InvalidConfig as e:
+            flags = "--coordinator, --num-processes and --process-id"
+            raise InvalidConfig(f"{e} ({flags}, or --distributed alone)") from None
     run = generate_labels(
-        cfg, out, progress=not args.no_progress, backend=args.backend, max_chunks=args.max_chunks
+        cfg,
+        out,
+        progress=not args.no_progress,
+        backend=args.backend,
+        max_chunks=args.max_chunks,
+        devices=args.devices,
     )
+    if not run.complete and run.pending_elsewhere == cfg.n_chunks - run.chunks_done:
+        print(
+            f"{run.samples_done}/{cfg.n_total} samples in {run.chunks_done}/{cfg.n_chunks} chunks; "
+            f"this process's chunks are done, {run.pending_elsewhere} are left to the others (the "
+            "last one to finish writes train.npz and test.npz)"
+        )
+        return 0
     if not run.complete:
         print(
             f"{run.samples_done}/{cfg.n_total} samples in {run.chunks_done}/{cfg.n_chunks} chunks; "

@@ -22,12 +22,19 @@ Layout of ``out_dir``:
   ``goal_pose`` (N, 7) tcp poses ``[x, y, z, qw, qx, qy, qz]``, ``q_start`` / ``q_goal`` (N, 7)
   (NaN where IK failed), ``cost`` (N,), ``success`` (N,), ``path_len`` (N,), ``scene_id`` (N,),
   ``ik_ok`` (N,), ``hard`` (N,), ``index`` (N,) global sample index;
-* ``metadata.json``: seed, scenes, planner settings, encoding, code version, device, timing.
+* ``metadata.json``: seed, scenes, planner settings, encoding, code version, devices, timing.
 
 Resumable: sample ``i`` depends only on ``(seed, i)`` (its poses come from
 ``np.random.default_rng([seed, i])`` and its planner key from ``fold_in(seed, i)``), so chunks can
 be computed in any order and a killed run, started again with the same command, continues after the
 last finished chunk and ends with exactly the dataset of an uninterrupted run.
+
+Scaling out (:mod:`mjx_reorient.sharding`): the planner's queries of a chunk are split over the
+``devices`` of this process (``shard_map``), which gives the same labels as one device, so the
+device count is recorded in ``metadata.json`` but is not part of ``config.json``: a run may be
+continued on another number of devices. Under ``jax.distributed`` each process computes the chunks
+``k % process_count == process_index`` into the shared ``out_dir``; the process that finds every
+chunk present at its end writes ``train.npz``, ``test.npz`` and ``metadata.json``.
 """
 
 from __future__ import annotations
@@ -35,6 +42,7 @@ from __future__ import annotations
 import json
 import math
 import os
+import socket
 import subprocess
 import time
 from dataclasses import dataclass, field, fields, replace
@@ -43,7 +51,7 @@ from pathlib import Path
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from mjx_reorient import costs
+from mjx_reorient import costs, sharding
 from mjx_reorient.batched_planner import BatchedPlanner, BatchedPlannerConfig, resolve_backend
 from mjx_reorient.errors import InvalidConfig
 
@@ -207,6 +215,8 @@ class LabelRun:
         samples_done: samples in the finished chunks.
         timing: seconds: ``total_s``, ``ik_s``, ``plan_s`` (of which ``compile_s``),
             ``verify_s``, ``io_s`` of this call.
+        pending_elsewhere: missing chunks that other processes of a ``jax.distributed`` run
+            compute (0 with one process).
     """
 
     out_dir: Path
@@ -215,6 +225,7 @@ class LabelRun:
     chunks_computed: int
     samples_done: int
     timing: dict = field(default_factory=dict)
+    pending_elsewhere: int = 0
 
 
 # ----------------------------------------------------------------------------------------------
@@ -317,7 +328,8 @@ def sample_poses(
 
 
 def _atomic_write(path: Path, write) -> None:
-    tmp = path.with_name(f".{path.name}.tmp{os.getpid()}")
+    # Host name too: processes of several hosts may share the directory (and a pid).
+    tmp = path.with_name(f".{path.name}.tmp{socket.gethostname()}.{os.getpid()}")
     try:
         write(tmp)
         os.replace(tmp, path)
@@ -424,14 +436,22 @@ def _solve_ik(
     return ok, q
 
 
+def _platform(backend: str) -> str | None:
+    """Where the planner runs: MuJoCo C on the host's CPU devices, the kernel on JAX's default."""
+    return "cpu" if backend == "cpu" else None
+
+
 class _Labeller:
-    def __init__(self, cfg: LabelConfig, backend: str):
+    def __init__(self, cfg: LabelConfig, backend: str, devices: int | None = None):
         self.cfg = cfg
         self.scenes = _Scenes(cfg, backend)
-        import jax
-
-        cpu = jax.devices("cpu")[0] if backend == "cpu" else None  # MuJoCo C runs on the host
-        self.planner = BatchedPlanner(self.scenes.check, cfg.planner, device=cpu)
+        mesh = sharding.query_mesh(devices, _platform(backend))
+        self.devices = list(mesh.devices.flat)
+        if len(self.devices) == 1:
+            dev = self.devices[0] if backend == "cpu" else None  # MuJoCo C runs on the host
+            self.planner = BatchedPlanner(self.scenes.check, cfg.planner, device=dev)
+        else:
+            self.planner = BatchedPlanner(self.scenes.check, cfg.planner, mesh=mesh)
         self._cpu_planner: BatchedPlanner | None = None
         self.timing = dict(ik_s=0.0, plan_s=0.0, compile_s=0.0, verify_s=0.0, fallback_s=0.0)
         self.counts = dict(dense_rejected=0, replanned_on_cpu=0, rescued_on_cpu=0)
@@ -442,7 +462,8 @@ class _Labeller:
             import jax
 
             cfg = replace(self.cfg.planner, batch_size=min(256, self.cfg.planner.batch_size))
-            self._cpu_planner = BatchedPlanner(self.scenes.cpu, cfg, device=jax.devices("cpu")[0])
+            cpu = jax.local_devices(backend="cpu")[0]
+            self._cpu_planner = BatchedPlanner(self.scenes.cpu, cfg, device=cpu)
         return self._cpu_planner
 
     def chunk(self, k: int) -> dict:
@@ -540,12 +561,12 @@ _LABELLERS: dict = {}
 fingerprint, so that repeated calls with the same settings do not compile again."""
 
 
-def _labeller(cfg: LabelConfig, backend: str) -> _Labeller:
-    key = json.dumps(_fingerprint(cfg, backend), sort_keys=True)
+def _labeller(cfg: LabelConfig, backend: str, devices: int | None = None) -> _Labeller:
+    key = json.dumps(_fingerprint(cfg, backend), sort_keys=True) + f"|devices={devices}"
     lab = _LABELLERS.get(key)
     if lab is None:
         _LABELLERS.clear()
-        lab = _LABELLERS[key] = _Labeller(cfg, backend)
+        lab = _LABELLERS[key] = _Labeller(cfg, backend, devices)
     lab.cfg = cfg  # chunk_size may differ; it is not part of the fingerprint
     lab.timing = dict.fromkeys(lab.timing, 0.0)
     lab.counts = dict.fromkeys(lab.counts, 0)
@@ -602,15 +623,28 @@ def _first_difference(a, b, prefix: str = "") -> str:
     return f"{prefix.rstrip('.')}: {a!r} there, {b!r} now"
 
 
-def _device() -> dict:
+def _device(devices: list) -> dict:
+    """The planner's devices of this process and the number of processes."""
     import jax
 
-    d = jax.devices()[0]
+    d = devices[0]
     return {
         "platform": d.platform,
         "kind": getattr(d, "device_kind", str(d)),
         "jax": jax.__version__,
+        "count": len(devices),
+        "process_count": jax.process_count(),
     }
+
+
+def _barrier(name: str) -> None:
+    """Wait for every process of a ``jax.distributed`` run (no-op with one process)."""
+    import jax
+
+    if jax.process_count() > 1:
+        from jax.experimental import multihost_utils
+
+        multihost_utils.sync_global_devices(name)
 
 
 def generate_labels(
@@ -619,6 +653,7 @@ def generate_labels(
     progress: bool = True,
     backend: str = "auto",
     max_chunks: int | None = None,
+    devices: int | None = None,
 ) -> LabelRun:
     """Generate (or continue) the PCE dataset in ``out_dir``; see the module docstring.
 
@@ -628,32 +663,51 @@ def generate_labels(
         progress: show a tqdm progress bar (samples).
         backend: collision backend, ``"cpu"`` (MuJoCo C), ``"gpu"`` (sphere kernel) or
             ``"auto"`` (``jax.default_backend()``).
-        max_chunks: compute at most this many missing chunks, then return (``complete`` False if
-            some remain); None computes all.
+        max_chunks: compute at most this many missing chunks (of this process's share), then
+            return (``complete`` False if some remain); None computes all.
+        devices: how many of this process's devices the planner's queries are split over (the
+            CPU devices for ``"cpu"``, JAX's default ones otherwise); None = all. The labels do
+            not depend on it.
 
     Returns:
         A :class:`LabelRun`.
 
     Raises:
-        InvalidConfig: a bad backend, an unwritable directory, or a directory holding a dataset
-            made with other settings.
+        InvalidConfig: a bad backend or device count, an unwritable directory, or a directory
+            holding a dataset made with other settings.
     """
+    import jax
+
     import mjx_reorient
 
     t_start = time.perf_counter()
     if not isinstance(config, LabelConfig):
         raise InvalidConfig(f"config: expected a LabelConfig, got {type(config).__name__}")
     backend = resolve_backend(backend)
+    plan_devices = list(sharding.query_mesh(devices, _platform(backend)).devices.flat)
     out_dir = Path(out_dir)
     fp = _fingerprint(config, backend)
-    _prepare_dir(out_dir, fp)
+    n_proc = jax.process_count()
+    # Process 0 writes config.json; the others then only compare with it. Everyone reaches the
+    # barrier, also when process 0 fails, so that no process waits forever.
+    error = None
+    if jax.process_index() == 0:
+        try:
+            _prepare_dir(out_dir, fp)
+        except InvalidConfig as e:
+            error = e
+    _barrier("mjx_reorient.labels: out dir prepared")
+    if error is not None:
+        raise error
+    if jax.process_index() != 0:
+        _prepare_dir(out_dir, fp)
 
-    todo = [k for k in range(config.n_chunks) if _load_chunk(_chunk_path(out_dir, k)) is None]
-    done_samples = sum(
-        min(config.chunk_size, config.n_total - k * config.chunk_size)
-        for k in range(config.n_chunks)
-        if k not in todo
-    )
+    def size(k):
+        return min(config.chunk_size, config.n_total - k * config.chunk_size)
+
+    mine = sharding.process_chunks(config.n_chunks)
+    todo = [k for k in mine if _load_chunk(_chunk_path(out_dir, k)) is None]
+    done_samples = sum(size(k) for k in mine if k not in todo)
     run_todo = todo if max_chunks is None else todo[: max(0, int(max_chunks))]
     labeller = None
     io_s = 0.0
@@ -661,11 +715,13 @@ def generate_labels(
     if progress:
         from tqdm import tqdm
 
-        bar = tqdm(total=config.n_total, initial=done_samples, unit="label", desc="labels")
+        total = sum(size(k) for k in mine)
+        desc = "labels" if n_proc == 1 else f"labels (process {jax.process_index()}/{n_proc})"
+        bar = tqdm(total=total, initial=done_samples, unit="label", desc=desc)
     try:
         for k in run_todo:
             if labeller is None:
-                labeller = _labeller(config, backend)
+                labeller = _labeller(config, backend, devices)
             arrays = labeller.chunk(k)
             t0 = time.perf_counter()
             _save_npz(_chunk_path(out_dir, k), arrays)
@@ -679,6 +735,16 @@ def generate_labels(
             bar.close()
 
     remaining = len(todo) - len(run_todo)
+    missing = []
+    if n_proc > 1:  # the other processes' chunks too
+        missing = [k for k in range(config.n_chunks) if k not in mine]
+        missing = [k for k in missing if _load_chunk(_chunk_path(out_dir, k)) is None]
+        remaining += len(missing)
+        done_samples = (
+            config.n_total
+            - sum(size(k) for k in missing)
+            - sum(size(k) for k in todo[len(run_todo) :])
+        )
     timing = (
         dict(labeller.timing)
         if labeller
@@ -727,7 +793,7 @@ def generate_labels(
             "config": config.to_dict(),
             "backend": backend,
             "code_version": {"mjx_reorient": mjx_reorient.__version__, "git_commit": _git_commit()},
-            "device": _device(),
+            "device": _device(plan_devices),
             "timing": timing if labeller else old_meta.get("timing", timing),
             "counts": counts,
         }
@@ -736,7 +802,9 @@ def generate_labels(
         timing["io_s"] = io_s
         timing["total_s"] = time.perf_counter() - t_start
     chunks_done = config.n_chunks - remaining
-    return LabelRun(out_dir, complete, chunks_done, len(run_todo), done_samples, timing)
+    return LabelRun(
+        out_dir, complete, chunks_done, len(run_todo), done_samples, timing, len(missing)
+    )
 
 
 def load_labels(out_dir: str | Path, split: str = "train") -> dict[str, np.ndarray]:
