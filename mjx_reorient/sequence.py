@@ -22,7 +22,7 @@ from __future__ import annotations
 
 import time
 import zlib
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -208,7 +208,7 @@ class Sequencer:
         t_from = tcp_pose(self.scene, q_from)
         dist = float(np.linalg.norm(t_to[:3, 3] - t_from[:3, 3]))
         n = max(1, int(np.ceil(dist / cfg.cartesian_step)))
-        ik_cfg = IKConfig(**{**cfg.ik.__dict__, "n_seeds": 0})
+        ik_cfg = replace(cfg.ik, n_seeds=0)
         path = [q_from]
         for k in range(1, n + 1):
             target = t_from.copy()
@@ -223,7 +223,7 @@ class Sequencer:
 
     def _transit(self, q_a: np.ndarray, q_b: np.ndarray, key) -> np.ndarray | None:
         seed = zlib.crc32(repr(key).encode()) ^ self.config.planner.seed
-        cfg = PlannerConfig(**{**self.config.planner.__dict__, "seed": seed})
+        cfg = replace(self.config.planner, seed=seed)
         self.n_transits += 1
         res = plan_path(self.checker, q_a, q_b, cfg)
         return resample_path(res.path) if res.success else None

@@ -10,7 +10,7 @@ shared by several sequences are planned once (the sequencer caches them).
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -111,13 +111,11 @@ class GraspTable:
 def solve_es(problem: Problem, config: SolverConfig = SolverConfig()) -> Plan:
     """The Exhaustive Solver: every candidate pose and grasp pair, real planning, minimum cost."""
     t0 = time.perf_counter()
-    seq_cfg = SequenceConfig(
-        **{
-            **config.sequence.__dict__,
-            "planner": PlannerConfig(
-                planner=config.planner, time_limit=config.transit_time_limit, seed=config.seed
-            ),
-        }
+    seq_cfg = replace(
+        config.sequence,
+        planner=PlannerConfig(
+            planner=config.planner, time_limit=config.transit_time_limit, seed=config.seed
+        ),
     )
     sq = Sequencer(problem, seq_cfg)
     table = GraspTable(sq, seq_cfg.max_grasp_width)
