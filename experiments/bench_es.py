@@ -36,7 +36,12 @@ def main() -> None:
     for seed in args.seeds:
         prob = sample_problem(seed)
         t0 = time.perf_counter()
-        plan = solve_es(prob, SolverConfig(budget=args.budget, max_grasps=args.max_grasps, planner=args.planner, seed=seed))
+        plan = solve_es(
+            prob,
+            SolverConfig(
+                budget=args.budget, max_grasps=args.max_grasps, planner=args.planner, seed=seed
+            ),
+        )
         wall = time.perf_counter() - t0
         row = {
             "seed": seed,
@@ -55,8 +60,13 @@ def main() -> None:
             save_plan(plan, out_dir / f"plan_{seed}.json", prob)
             rep = check_plan(plan, prob)
             ex = execute_plan(plan, prob, ExecConfig())
-            row.update(check_ok=rep.ok, exec_success=ex.success, exec_pos_err_mm=1000 * ex.pos_err,
-                       exec_rot_err_deg=float(ex.rot_err * 57.29578), exec_reason=ex.reason)
+            row.update(
+                check_ok=rep.ok,
+                exec_success=ex.success,
+                exec_pos_err_mm=1000 * ex.pos_err,
+                exec_rot_err_deg=float(ex.rot_err * 57.29578),
+                exec_reason=ex.reason,
+            )
         rows.append(row)
         print(json.dumps(row), flush=True)
     summary = {

@@ -186,7 +186,7 @@ def write_scene_xml(problem: Problem, out: str | Path) -> Path:
 def scene_point_cloud(
     obj: objlib.ObjectModel,
     pose: np.ndarray,
-    table: Table = Table(),
+    table: Table | None = None,
     n_object: int = 1024,
     n_table: int = 512,
     window: float = 0.15,
@@ -197,7 +197,7 @@ def scene_point_cloud(
     Args:
         obj: the object.
         pose: (7,) object pose.
-        table: the table (its top height and extent clip the table points).
+        table: the table (its top height and extent clip the table points); default :class:`Table()`.
         n_object: number of points on the object's surface.
         n_table: number of points on the table top within ``window`` [m] of the object's centre.
         window: half width in [m] of the square of table points.
@@ -208,6 +208,7 @@ def scene_point_cloud(
     """
     import trimesh
 
+    table = table or Table()
     rng = np.random.default_rng(seed)
     pts, _ = trimesh.sample.sample_surface(obj.mesh, n_object, seed=int(rng.integers(2**31)))
     t = pose_to_matrix(pose)
