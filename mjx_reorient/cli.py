@@ -53,6 +53,10 @@ def cmd_candidates(args) -> int:
     from mjx_reorient.placements import candidate_poses
     from mjx_reorient.problem import load_problem
 
+    if args.m < 1 or args.n < 1:
+        from mjx_reorient.errors import InvalidConfig
+
+        raise InvalidConfig(f"--m and --n must be >= 1, got m={args.m}, n={args.n}")
     problem = load_problem(args.problem)
     poses = candidate_poses(
         problem.obj, problem.start_pose, problem.goal_pose, problem.table.height, m=args.m, n=args.n
