@@ -562,6 +562,22 @@ def _add_node(st: _Slots, tree, q, parent, mask) -> tuple[_Slots, jax.Array]:
     return st._replace(nodes=nodes, parent=par, depth=dep, count=count), mask
 
 
+def _steer(tree, count, target, max_step: float, res: float, k_max: int):
+    """Steer from the nearest node of ``tree`` (B, C, 7) towards ``target`` (B, 7).
+
+    Returns ``(near (B,), q_near (B, 7), q_tgt (B, 7), n_intervals (B,), scale (B,))``: the
+    nearest node among the first ``count`` (B,), the point at most ``max_step`` [rad] from it
+    towards the target, the number of check intervals at ``res`` (at most ``k_max``), and the
+    fraction of the way to the target that ``q_tgt`` covers (1 when the target is in reach).
+    """
+    near = _nearest(tree, count, target)
+    q_near = tree[jnp.arange(tree.shape[0]), near]
+    d = target - q_near
+    dist = jnp.linalg.norm(d, axis=1)
+    scale = jnp.minimum(1.0, max_step / jnp.maximum(dist, 1e-9))
+    return near, q_near, q_near + scale[:, None] * d, _n_intervals(dist * scale, res, k_max), scale
+
+
 def _rrt_iteration(st: _Slots, cfg: BatchedPlannerConfig, check_fn, lower, upper) -> _Slots:
     """One RRT-Connect iteration of every running slot (extend one tree, connect the other)."""
     bsz = st.nodes.shape[0]
@@ -576,27 +592,17 @@ def _rrt_iteration(st: _Slots, cfg: BatchedPlannerConfig, check_fn, lower, upper
 
     ta = st.it % 2
     tb = 1 - ta
-    tree_a = st.nodes[b, ta]
-    near_a = _nearest(tree_a, st.count[b, ta], q_rand)
-    q_near = tree_a[b, near_a]
-    d = q_rand - q_near
-    dist = jnp.linalg.norm(d, axis=1)
-    scale = jnp.minimum(1.0, cfg.step / jnp.maximum(dist, 1e-9))
-    q_tgt = q_near + scale[:, None] * d
-    n1 = _n_intervals(dist * scale, cfg.resolution, k_e)
+    near_a, q_near, q_tgt, n1, _ = _steer(
+        st.nodes[b, ta], st.count[b, ta], q_rand, cfg.step, cfg.resolution, k_e
+    )
     free1 = check_segments(check_fn, q_near, q_tgt, n1, k_e, running) - 1
     q_new = q_near + (free1 / n1)[:, None] * (q_tgt - q_near)
     new_idx = st.count[b, ta]
     st, added = _add_node(st, ta, q_new, near_a, running & (free1 > 0))
 
-    tree_b = st.nodes[b, tb]
-    near_b = _nearest(tree_b, st.count[b, tb], q_new)
-    q_nb = tree_b[b, near_b]
-    d2 = q_new - q_nb
-    dist2 = jnp.linalg.norm(d2, axis=1)
-    scale2 = jnp.minimum(1.0, cfg.connect_max / jnp.maximum(dist2, 1e-9))
-    q_tgt2 = q_nb + scale2[:, None] * d2
-    n2 = _n_intervals(dist2 * scale2, cfg.resolution, k_c)
+    near_b, q_nb, q_tgt2, n2, scale2 = _steer(
+        st.nodes[b, tb], st.count[b, tb], q_new, cfg.connect_max, cfg.resolution, k_c
+    )
     first2 = check_segments(check_fn, q_nb, q_tgt2, n2, k_c, added)
     reached = added & (first2 > n2) & (scale2 >= 1.0)
     free2 = first2 - 1
