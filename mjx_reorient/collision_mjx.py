@@ -1,7 +1,8 @@
 """Vectorized collision checking of Panda configurations on MJX: the kernel of batched planning.
 
-The planning kernel (:func:`check_config`) keeps ``mujoco.mjx.kinematics`` for the body poses and
-replaces MJX's contact pipeline (whose capsule-box test misses contacts, see LEADS.md) by simple,
+The planning kernel (:func:`check_config`) takes the body poses from the robot's kinematic chain
+written out in JAX (:func:`chain_kinematics`, MuJoCo's frames; ``mujoco.mjx.kinematics`` is the
+``kinematics="mjx"`` option) and replaces MJX's contact pipeline (whose capsule-box test misses contacts, see LEADS.md) by simple,
 conservative geometry built once on the host from a :class:`~mjx_reorient.scene.Scene`:
 
 * robot capsules (and spheres) become chains of spheres whose union covers the capsule, at most
@@ -13,7 +14,10 @@ conservative geometry built once on the host from a :class:`~mjx_reorient.scene.
   signed distance inside and a lower bound outside, so the test never calls a penetrating
   configuration free, and the extra planes keep the bound within a few per cent near edges;
 * a carried object is the same polytopes moved by the tcp pose; polytope-polytope and
-  box-polytope tests use the face normals of both (no edge-edge axes: conservative).
+  box-polytope tests use the face normals of both (no edge-edge axes: conservative);
+* broad phase: each polytope also has a tight oriented bounding box; every robot element is tested
+  against the boxes, and only the nearest pairs per configuration (:data:`NEAR_SPHERE_PAIRS`,
+  :data:`NEAR_BOX_PAIRS`) against the planes (:func:`_refine`), the others keep the box bound.
 
 Only the geom pairs MuJoCo C itself checks are tested (contype/conaffinity, ``<exclude>``, the
 weld and parent-child filters; :func:`checked_geom_pairs`), so "free" means the same thing as in
@@ -39,6 +43,7 @@ import mujoco
 import numpy as np
 from flax import struct
 from mujoco import mjx
+import trimesh
 from scipy.spatial import ConvexHull
 
 from mjx_reorient import robot
@@ -57,6 +62,9 @@ __all__ = [
     "polytope_planes",
     "make_sphere_kernel",
     "set_object_pose",
+    "ChainModel",
+    "make_chain_model",
+    "chain_kinematics",
     "check_config",
     "BatchChecker",
     "robot_contact_model",
@@ -243,10 +251,150 @@ def _pad_polytopes(
     return P, V, np.asarray(valid)
 
 
+def bounding_boxes(verts: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Oriented boxes bounding polytopes (N, V, 3): centres (N, 3), axes (N, 3, 3), halves (N, 3).
+
+    Tight boxes (trimesh's minimum-volume oriented bounds) grown by 0.1 mm, so that the box's
+    signed distance is a lower bound of the polytope's.
+    """
+    pos, rot, half = [], [], []
+    for v in np.asarray(verts, dtype=float):
+        v = np.unique(v, axis=0)
+        try:
+            to_box, extents = trimesh.bounds.oriented_bounds(v)
+            T = np.linalg.inv(to_box)
+            R, c, h = T[:3, :3], T[:3, 3], np.asarray(extents) / 2.0
+        except Exception:  # noqa: BLE001 - degenerate stand-ins: an axis-aligned box
+            lo, hi = v.min(axis=0), v.max(axis=0)
+            R, c, h = np.eye(3), (lo + hi) / 2.0, (hi - lo) / 2.0
+        # Guard against round-off: grow the box until every vertex is inside.
+        local = (v - c) @ R
+        h = np.maximum(h, np.abs(local).max(axis=0)) + 1e-4
+        pos.append(c)
+        rot.append(R)
+        half.append(h)
+    return np.array(pos), np.array(rot), np.array(half)
+
+
 def _far_polytope() -> tuple[np.ndarray, np.ndarray]:
     """A tiny tetrahedron far away: stands in for an empty list (its pairs are masked off)."""
     v = np.array([[0, 0, 0], [1e-3, 0, 0], [0, 1e-3, 0], [0, 0, 1e-3]]) + 10 * FAR
     return polytope_planes(v), v
+
+
+# ---------------------------------------------------------------------------------------------
+# Kinematics of a serial robot model, written out (the kernel's default; mjx.kinematics optional)
+
+
+def _quat_mat(q: np.ndarray) -> np.ndarray:
+    m = np.zeros(9)
+    mujoco.mju_quat2Mat(m, np.asarray(q, dtype=float))
+    return m.reshape(3, 3)
+
+
+@struct.dataclass
+class ChainModel:
+    """Forward kinematics of a model whose joints are hinges and slides (jittable, no MJX).
+
+    The same frames as ``mj_kinematics`` (body = parent * body offset * joint motion), unrolled
+    over the bodies, so XLA fuses the whole chain into a few kernels; :func:`chain_kinematics`.
+    """
+
+    parent: tuple[int, ...] = struct.field(pytree_node=False)
+    """Parent body of each body (body 0 is the world)."""
+    joint: tuple[tuple[int, int, int], ...] = struct.field(pytree_node=False)
+    """Per body: (joint type or -1, qpos address, joint id) of its single joint."""
+    body_pos: jax.Array = None
+    """(nbody, 3) body offsets in the parent frame [m]."""
+    body_rot: jax.Array = None
+    """(nbody, 3, 3) body rotations in the parent frame."""
+    jnt_axis: jax.Array = None
+    """(njnt, 3) joint axes in the body frame."""
+    jnt_pos: jax.Array = None
+    """(njnt, 3) joint anchors in the body frame [m]."""
+    site_body: jax.Array = None
+    """(nsite,) int body of each site."""
+    site_pos: jax.Array = None
+    """(nsite, 3) site offsets [m]."""
+    site_rot: jax.Array = None
+    """(nsite, 3, 3) site rotations."""
+
+
+def make_chain_model(model: mujoco.MjModel) -> ChainModel:
+    """:class:`ChainModel` of ``model``.
+
+    Raises:
+        InvalidConfig: if a body has more than one joint or a joint is not a hinge or slide.
+    """
+    joint = []
+    for b in range(model.nbody):
+        n, adr = int(model.body_jntnum[b]), int(model.body_jntadr[b])
+        if n > 1:
+            raise InvalidConfig(f"body {model.body(b).name!r} has {n} joints; chains need <= 1")
+        if n == 0:
+            joint.append((-1, 0, 0))
+            continue
+        t = int(model.jnt_type[adr])
+        if t not in (int(mujoco.mjtJoint.mjJNT_HINGE), int(mujoco.mjtJoint.mjJNT_SLIDE)):
+            raise InvalidConfig(f"joint {model.joint(adr).name!r} is not a hinge or slide")
+        joint.append((t, int(model.jnt_qposadr[adr]), adr))
+    f32 = jnp.float32
+    return ChainModel(
+        parent=tuple(int(p) for p in model.body_parentid),
+        joint=tuple(joint),
+        body_pos=jnp.asarray(model.body_pos, f32),
+        body_rot=jnp.asarray(np.array([_quat_mat(q) for q in model.body_quat]), f32),
+        jnt_axis=jnp.asarray(model.jnt_axis, f32),
+        jnt_pos=jnp.asarray(model.jnt_pos, f32),
+        site_body=jnp.asarray(model.site_bodyid, jnp.int32),
+        site_pos=jnp.asarray(model.site_pos, f32),
+        site_rot=jnp.asarray(np.array([_quat_mat(q) for q in model.site_quat]), f32),
+    )
+
+
+def _axis_angle(axis: jax.Array, angle: jax.Array) -> jax.Array:
+    """Rotation matrix (3, 3) about unit ``axis`` (3,) by ``angle`` [rad] (Rodrigues)."""
+    x, y, z = axis[0], axis[1], axis[2]
+    c, s = jnp.cos(angle), jnp.sin(angle)
+    C = 1.0 - c
+    return jnp.array(
+        [
+            [c + x * x * C, x * y * C - z * s, x * z * C + y * s],
+            [y * x * C + z * s, c + y * y * C, y * z * C - x * s],
+            [z * x * C - y * s, z * y * C + x * s, c + z * z * C],
+        ]
+    )
+
+
+def chain_kinematics(
+    chain: ChainModel, qpos: jax.Array
+) -> tuple[jax.Array, jax.Array, jax.Array, jax.Array]:
+    """Body and site frames for ``qpos`` (nq,) (pure; jit and vmap it from outside).
+
+    Returns:
+        ``(xpos (nbody, 3), xmat (nbody, 3, 3), site_xpos (nsite, 3), site_xmat (nsite, 3, 3))``.
+    """
+    hinge = int(mujoco.mjtJoint.mjJNT_HINGE)
+    pos = [jnp.zeros(3, qpos.dtype)]
+    rot = [jnp.eye(3, dtype=qpos.dtype)]
+    for b in range(1, len(chain.parent)):
+        pp, pr = pos[chain.parent[b]], rot[chain.parent[b]]
+        p = pp + pr @ chain.body_pos[b]
+        r = pr @ chain.body_rot[b]
+        t, adr, j = chain.joint[b]
+        if t == hinge:
+            anchor = p + r @ chain.jnt_pos[j]
+            r = r @ _axis_angle(chain.jnt_axis[j], qpos[adr])
+            p = anchor - r @ chain.jnt_pos[j]
+        elif t >= 0:  # slide
+            p = p + r @ (chain.jnt_axis[j] * qpos[adr])
+        pos.append(p)
+        rot.append(r)
+    xpos, xmat = jnp.stack(pos), jnp.stack(rot)
+    sb = chain.site_body
+    site_xpos = xpos[sb] + jnp.einsum("sij,sj->si", xmat[sb], chain.site_pos)
+    site_xmat = jnp.einsum("sij,sjk->sik", xmat[sb], chain.site_rot)
+    return xpos, xmat, site_xpos, site_xmat
 
 
 # ---------------------------------------------------------------------------------------------
@@ -317,7 +465,10 @@ class SphereModel:
     """
 
     mjx_model: mjx.Model
-    """The scene on MJX (``mjx.put_model``); only ``mjx.kinematics`` runs on it."""
+    """The robot on MJX (``mjx.put_model``); only ``mjx.kinematics`` runs on it, and only when
+    ``kinematics == "mjx"``."""
+    chain: ChainModel
+    """The same robot for :func:`chain_kinematics` (``kinematics == "chain"``)."""
     data0: mjx.Data
     """Template data (``mjx.make_data``) whose ``qpos`` each query overwrites."""
     qpos0: jax.Array
@@ -365,6 +516,18 @@ class SphereModel:
     """(H, Vq, 3) vertices of the object's pieces in the object frame [m]."""
     obj_valid: jax.Array
     """(H,) bool: real object pieces (False for the stand-in of an object-less scene)."""
+    obs_obb_pos: jax.Array
+    """(Oh, 3) centres of boxes bounding the static obstacle polytopes, world [m] (broad phase)."""
+    obs_obb_rot: jax.Array
+    """(Oh, 3, 3) axes (columns) of those boxes in the world."""
+    obs_obb_half: jax.Array
+    """(Oh, 3) half extents of those boxes [m]."""
+    obj_obb_pos: jax.Array
+    """(H, 3) centres of boxes bounding the object's pieces, object frame [m]."""
+    obj_obb_rot: jax.Array
+    """(H, 3, 3) axes (columns) of those boxes in the object frame."""
+    obj_obb_half: jax.Array
+    """(H, 3) half extents of those boxes [m]."""
     object_T: jax.Array
     """(4, 4) pose of the object at rest in the world (:func:`set_object_pose` moves it)."""
     m_sph_box: jax.Array
@@ -400,7 +563,11 @@ class SphereModel:
     self_bb: jax.Array
     """(Nbb, 2) int robot box-box self-collision pairs."""
     self_valid: jax.Array
-    """(3,) bool: whether each of the three pair lists (cc, sb, bb): whether each of the three pair lists is real (an empty list holds one dummy)."""
+    """(3,) bool: whether each of the three pair lists (cc, sb, bb) is real (an empty list holds
+    one dummy)."""
+    kinematics: str = struct.field(pytree_node=False, default="chain")
+    """Body poses from ``"chain"`` (:func:`chain_kinematics`, the default: about 10x faster on a
+    CPU) or ``"mjx"`` (``mjx.kinematics``); both give MuJoCo's frames."""
 
     @property
     def n_spheres(self) -> int:
@@ -448,6 +615,7 @@ def make_sphere_kernel(
     max_normal_angle: float = math.radians(20.0),
     object_pose: np.ndarray | None = None,
     sizes: KernelSizes | None = None,
+    kinematics: str = "chain",
 ) -> SphereModel:
     """Build the planning kernel's arrays for a scene (host side, once).
 
@@ -463,6 +631,7 @@ def make_sphere_kernel(
         max_normal_angle: angle step [rad] of the interpolated polytope planes, in (0, pi/2].
         object_pose: (7,) pose of the object at rest; default: where ``scene.data`` has it.
         sizes: padded array sizes (e.g. :data:`DEFAULT_SIZES`); default: the scene's own.
+        kinematics: ``"chain"`` (:func:`chain_kinematics`) or ``"mjx"`` (``mjx.kinematics``).
 
     Kinematics run on an MJX model of the robot alone (``robot.load_model()``), the same for
     every scene, so with equal ``sizes`` kernels of different scenes share compiled code.
@@ -478,6 +647,8 @@ def make_sphere_kernel(
         raise InvalidConfig(f"self_padding must be a finite number >= 0 [m], got {self_padding}")
     if not (np.isfinite(capsule_tolerance) and capsule_tolerance > 0):
         raise InvalidConfig(f"capsule_tolerance must be > 0 [m], got {capsule_tolerance}")
+    if kinematics not in ("chain", "mjx"):
+        raise InvalidConfig(f"kinematics must be 'chain' or 'mjx', got {kinematics!r}")
     if not (0 < max_normal_angle <= math.pi / 2):
         raise InvalidConfig(f"max_normal_angle must be in (0, pi/2] rad, got {max_normal_angle}")
     sizes = KernelSizes() if sizes is None else sizes
@@ -621,11 +792,15 @@ def make_sphere_kernel(
     self_valid = np.array([bool(cc), bool(sb), bool(bb)])
     cc, sb, bb = cc or [(0, 0)], sb or [(0, 0)], bb or [(0, 0)]
 
+    obs_bb = bounding_boxes(obs_verts)
+    obj_bb = bounding_boxes(obj_V)
     mx = mjx.put_model(kin)
     tcp = mujoco.mj_name2id(kin, mujoco.mjtObj.mjOBJ_SITE, robot.TCP_SITE)
     f32 = jnp.float32
     return SphereModel(
         mjx_model=mx,
+        chain=make_chain_model(kin),
+        kinematics=kinematics,
         data0=mjx.make_data(mx),
         qpos0=jnp.asarray(kin.qpos0, f32),
         arm_qpos=jnp.asarray(robot.arm_qpos_ids(kin), jnp.int32),
@@ -649,6 +824,12 @@ def make_sphere_kernel(
         obj_planes=jnp.asarray(obj_P, f32),
         obj_verts=jnp.asarray(obj_V, f32),
         obj_valid=jnp.asarray(obj_valid),
+        obs_obb_pos=jnp.asarray(obs_bb[0], f32),
+        obs_obb_rot=jnp.asarray(obs_bb[1], f32),
+        obs_obb_half=jnp.asarray(obs_bb[2], f32),
+        obj_obb_pos=jnp.asarray(obj_bb[0], f32),
+        obj_obb_rot=jnp.asarray(obj_bb[1], f32),
+        obj_obb_half=jnp.asarray(obj_bb[2], f32),
         object_T=jnp.asarray(object_T, f32),
         m_sph_box=jnp.asarray(mask(sph_geom, ob_geom)),
         m_sph_poly=jnp.asarray(mask(sph_geom, oh_geom)),
@@ -736,6 +917,58 @@ def _sdf_planes(p: jax.Array, planes: jax.Array) -> jax.Array:
 
     acc, _ = jax.lax.scan(step, jnp.full(shape, -FAR, p.dtype), chunks)
     return acc
+
+
+def _sdf_planes_at(p: jax.Array, planes: jax.Array, idx: jax.Array) -> jax.Array:
+    """:func:`_sdf_planes` of points ``p`` (N, 3) to polytopes ``planes[idx]`` (planes (O, P, 4),
+    idx (N,) int), gathering one chunk of planes per scan step (no (N, P, 4) copy) when
+    :data:`PLANE_SCAN`, else all at once."""
+    if not PLANE_SCAN:
+        pl = planes[idx]
+        return jnp.max(_dot(p[:, None, :], pl[..., :3]) - pl[..., 3], axis=-1)
+    n_planes = planes.shape[-2]
+    n = -(-n_planes // PLANE_CHUNK)
+    extra = n * PLANE_CHUNK - n_planes
+    if extra:
+        filler = jnp.broadcast_to(
+            jnp.array([0.0, 0.0, 0.0, FAR], planes.dtype), planes.shape[:-2] + (extra, 4)
+        )
+        planes = jnp.concatenate([planes, filler], axis=-2)
+    chunks = jnp.moveaxis(planes.reshape(planes.shape[0], n, PLANE_CHUNK, 4), 1, 0)
+    pb = p[:, None, :]
+
+    def step(acc, pl):
+        pl = pl[idx]  # (N, PLANE_CHUNK, 4)
+        return jnp.maximum(acc, jnp.max(_dot(pb, pl[..., :3]) - pl[..., 3], axis=-1)), None
+
+    acc, _ = jax.lax.scan(step, jnp.full(p.shape[:-1], -FAR, p.dtype), chunks)
+    return acc
+
+
+PLANE_SCAN = True
+"""Whether :func:`_sdf_planes_at` scans over chunks of planes (read when tracing)."""
+
+NEAR_SPHERE_PAIRS = 16
+"""Sphere-polytope pairs per configuration (and per term) refined with the polytope's planes."""
+NEAR_BOX_PAIRS = 4
+"""Box-polytope pairs per configuration (and per term) refined with the polytope's planes."""
+
+
+def _refine(lb: jax.Array, k: int, exact: Callable[[jax.Array], jax.Array]) -> jax.Array:
+    """Smallest distance over pairs whose lower bounds ``lb`` (any shape) are cheap but loose.
+
+    The ``k`` pairs with the smallest bounds get the tighter bound ``exact(flat_indices)`` (k,);
+    every other pair keeps its cheap one, so the result (the min over all) is still a lower
+    bound of the true smallest distance: a configuration with more than ``k`` close pairs may be
+    called colliding too eagerly, never free wrongly. Masked pairs carry ``FAR``.
+    """
+    flat = lb.reshape(-1)
+    n = flat.shape[0]
+    head = min(k, n)
+    neg, idx = jax.lax.top_k(-flat, min(k + 1, n))
+    best = jnp.maximum(exact(idx[:head]), -neg[:head])
+    rest = -neg[head] if n > k else jnp.asarray(FAR, flat.dtype)
+    return jnp.minimum(jnp.min(best), rest)
 
 
 def _box_radius(axes: jax.Array, rot: jax.Array, half: jax.Array) -> jax.Array:
@@ -862,8 +1095,11 @@ def check_config(
     p = params
     qpos = p.qpos0.at[p.arm_qpos].set(jnp.asarray(q, jnp.float32))
     qpos = qpos.at[p.finger_qpos].set(jnp.asarray(finger, jnp.float32))
-    d = mjx.kinematics(p.mjx_model, p.data0.replace(qpos=qpos))
-    xpos, xmat = d.xpos, d.xmat
+    if p.kinematics == "mjx":
+        d = mjx.kinematics(p.mjx_model, p.data0.replace(qpos=qpos))
+        xpos, xmat, site_xpos, site_xmat = d.xpos, d.xmat, d.site_xpos, d.site_xmat
+    else:
+        xpos, xmat, site_xpos, site_xmat = chain_kinematics(p.chain, qpos)
 
     # World spheres (S, 3) and robot boxes (K, 3), (K, 3, 3).
     c = xpos[p.sph_body] + jnp.einsum("sij,sj->si", xmat[p.sph_body], p.sph_local)
@@ -873,20 +1109,36 @@ def check_config(
     bhalf = p.box_half
 
     dists = []
-    # Robot vs static obstacles.
+    # Robot vs static obstacles. Boxes exactly; polytopes through their bounding boxes, refined
+    # with the polytopes' planes for the nearest pairs (see _refine).
     d_sb = _sdf_box(c[:, None], p.obs_box_pos[None], p.obs_box_rot[None], p.obs_box_half[None])
     dists.append(_masked_min(d_sb - r[:, None], p.m_sph_box))
-    d_sp = _sdf_planes(c[:, None], p.obs_planes[None])
-    dists.append(_masked_min(d_sp - r[:, None], p.m_sph_poly))
+    n_poly = p.obs_planes.shape[0]
+    lb = _sdf_box(c[:, None], p.obs_obb_pos[None], p.obs_obb_rot[None], p.obs_obb_half[None])
+    lb = jnp.where(p.m_sph_poly, lb - r[:, None], FAR)
+    dists.append(
+        _refine(
+            lb,
+            NEAR_SPHERE_PAIRS,
+            lambda i: _sdf_planes_at(c[i // n_poly], p.obs_planes, i % n_poly) - r[i // n_poly],
+        )
+    )
     d_bb = _sat_box_box(
         bpos[:, None], brot[:, None], bhalf[:, None],
         p.obs_box_pos[None], p.obs_box_rot[None], p.obs_box_half[None],
     )  # fmt: skip
     dists.append(_masked_min(d_bb, p.m_box_box))
-    d_bp = _sat_box_poly(
-        bpos[:, None], brot[:, None], bhalf[:, None], p.obs_planes[None], p.obs_verts[None]
-    )
-    dists.append(_masked_min(d_bp, p.m_box_poly))
+    lb = _sat_box_box(
+        bpos[:, None], brot[:, None], bhalf[:, None],
+        p.obs_obb_pos[None], p.obs_obb_rot[None], p.obs_obb_half[None],
+    )  # fmt: skip
+    lb = jnp.where(p.m_box_poly, lb, FAR)
+
+    def box_poly(i):
+        k, o = i // n_poly, i % n_poly
+        return _sat_box_poly(bpos[k], brot[k], bhalf[k], p.obs_planes[o], p.obs_verts[o])
+
+    dists.append(_refine(lb, NEAR_BOX_PAIRS, box_poly))
 
     # Self-collision.
     ends = xpos[p.cap_body, None] + jnp.einsum("cij,cej->cei", xmat[p.cap_body], p.cap_local)
@@ -901,30 +1153,76 @@ def check_config(
     d_bbx = _sat_box_box(bpos[k1], brot[k1], bhalf[k1], bpos[k2], brot[k2], bhalf[k2])
     self_d.append(jnp.where(p.self_valid[2], jnp.min(d_bbx), FAR))
 
-    # The object: at rest (an obstacle) or carried by the tcp.
+    # The object: at rest (an obstacle) or carried by the tcp. Robot spheres and boxes are
+    # tested in the object's frame, where its pieces' planes are stored.
     if attach_T is None:
         T = p.object_T
         m_sph, m_box = p.m_sph_obj, p.m_box_obj
     else:
         tcp = jnp.eye(4, dtype=jnp.float32)
-        tcp = tcp.at[:3, :3].set(d.site_xmat[p.tcp_site].reshape(3, 3))
-        tcp = tcp.at[:3, 3].set(d.site_xpos[p.tcp_site])
+        tcp = tcp.at[:3, :3].set(site_xmat[p.tcp_site].reshape(3, 3))
+        tcp = tcp.at[:3, 3].set(site_xpos[p.tcp_site])
         T = tcp @ jnp.asarray(attach_T, jnp.float32)
         m_sph, m_box = p.m_sph_held, p.m_box_held
-    op = _move_planes(p.obj_planes, T)  # (H, Pq, 4)
-    ov = _move_points(p.obj_verts, T)  # (H, Vq, 3)
-    d_so = _sdf_planes(c[:, None], op[None]) - r[:, None]  # (S, H)
-    dists.append(_masked_min(d_so, m_sph[:, None] & p.obj_valid[None]))
-    d_bo = _sat_box_poly(bpos[:, None], brot[:, None], bhalf[:, None], op[None], ov[None])
-    dists.append(_masked_min(d_bo, m_box[:, None] & p.obj_valid[None]))
+    R, t = T[:3, :3], T[:3, 3]
+    n_obj = p.obj_planes.shape[0]
+    c_o = (c - t) @ R  # sphere centres in the object frame
+    lb = _sdf_box(c_o[:, None], p.obj_obb_pos[None], p.obj_obb_rot[None], p.obj_obb_half[None])
+    lb = jnp.where(m_sph[:, None] & p.obj_valid[None], lb - r[:, None], FAR)
+    dists.append(
+        _refine(
+            lb,
+            NEAR_SPHERE_PAIRS,
+            lambda i: _sdf_planes_at(c_o[i // n_obj], p.obj_planes, i % n_obj) - r[i // n_obj],
+        )
+    )
+    bpos_o = (bpos - t) @ R
+    brot_o = jnp.einsum("ji,kjl->kil", R, brot)
+    lb = _sat_box_box(
+        bpos_o[:, None], brot_o[:, None], bhalf[:, None],
+        p.obj_obb_pos[None], p.obj_obb_rot[None], p.obj_obb_half[None],
+    )  # fmt: skip
+    lb = jnp.where(m_box[:, None] & p.obj_valid[None], lb, FAR)
+
+    def box_obj(i):
+        k, h = i // n_obj, i % n_obj
+        return _sat_box_poly(bpos_o[k], brot_o[k], bhalf[k], p.obj_planes[h], p.obj_verts[h])
+
+    dists.append(_refine(lb, NEAR_BOX_PAIRS, box_obj))
     if attach_T is not None:
-        d_ob = _sat_box_poly(
-            p.obs_box_pos[None], p.obs_box_rot[None], p.obs_box_half[None], op[:, None], ov[:, None]
-        )  # (H, Ob)
+        # The carried object's pieces (their bounding boxes, in the world) vs obstacles.
+        hpos = p.obj_obb_pos @ R.T + t
+        hrot = jnp.einsum("ij,hjl->hil", R, p.obj_obb_rot)
+        hhalf = p.obj_obb_half
+        n_box = p.obs_box_pos.shape[0]
+        lb = _sat_box_box(
+            hpos[:, None], hrot[:, None], hhalf[:, None],
+            p.obs_box_pos[None], p.obs_box_rot[None], p.obs_box_half[None],
+        )  # fmt: skip
         m_ob = p.m_held_box & ~(jnp.asarray(allow_table) & p.obs_box_is_table)
-        dists.append(_masked_min(d_ob, m_ob[None] & p.obj_valid[:, None]))
-        d_op = _sat_poly_poly(op[:, None], ov[:, None], p.obs_planes[None], p.obs_verts[None])
-        dists.append(_masked_min(d_op, p.m_held_poly[None] & p.obj_valid[:, None]))
+        lb = jnp.where(m_ob[None] & p.obj_valid[:, None], lb, FAR)
+
+        def held_box(i):
+            h, b = i // n_box, i % n_box
+            # The obstacle box in the object frame against the piece's own planes.
+            pos = (p.obs_box_pos[b] - t) @ R
+            rot = R.T @ p.obs_box_rot[b]
+            return _sat_box_poly(pos, rot, p.obs_box_half[b], p.obj_planes[h], p.obj_verts[h])
+
+        dists.append(_refine(lb, NEAR_BOX_PAIRS, held_box))
+        lb = _sat_box_box(
+            hpos[:, None], hrot[:, None], hhalf[:, None],
+            p.obs_obb_pos[None], p.obs_obb_rot[None], p.obs_obb_half[None],
+        )  # fmt: skip
+        lb = jnp.where(p.m_held_poly[None] & p.obj_valid[:, None], lb, FAR)
+
+        def held_poly(i):
+            h, o = i // n_poly, i % n_poly
+            op = _move_planes(p.obj_planes[h], T)
+            ov = _move_points(p.obj_verts[h], T)
+            return _sat_poly_poly(op, ov, p.obs_planes[o], p.obs_verts[o])
+
+        dists.append(_refine(lb, NEAR_BOX_PAIRS, held_poly))
 
     sd = jnp.minimum(
         jnp.min(jnp.stack(dists)) - p.padding, jnp.min(jnp.stack(self_d)) - p.self_padding

@@ -399,7 +399,10 @@ class _Scenes:
         else:
             from mjx_reorient import collision_mjx
 
+            # One padded size for every scene: one compiled planner serves them all.
             kernels = [collision_mjx.make_sphere_kernel(s) for s in self.scenes]
+            sizes = collision_mjx.KernelSizes.covering(kernels)
+            kernels = [collision_mjx.make_sphere_kernel(s, sizes=sizes) for s in self.scenes]
             self.check = bp.kernel_check_fn(collision_mjx.check_config, kernels[0])
             self.params = kernels
 

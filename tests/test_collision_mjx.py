@@ -232,6 +232,72 @@ def test_carried_object_matches_mujoco(scenes, kernels, checker):
     assert np.all(padded >= verdicts[False]) and np.any(padded > verdicts[False])
 
 
+def test_chain_kinematics_matches_mujoco():
+    from mjx_reorient import robot
+
+    m = robot.load_model()
+    d = mujoco.MjData(m)
+    chain = cm.make_chain_model(m)
+    f = jax.jit(lambda q: cm.chain_kinematics(chain, q))
+    rng = np.random.default_rng(0)
+    for _ in range(20):
+        d.qpos[:] = rng.uniform(m.jnt_range[:, 0], m.jnt_range[:, 1])
+        mujoco.mj_kinematics(m, d)
+        xpos, xmat, spos, smat = (np.asarray(a) for a in f(jnp.asarray(d.qpos, jnp.float32)))
+        np.testing.assert_allclose(xpos, d.xpos, atol=1e-5)
+        np.testing.assert_allclose(xmat.reshape(-1, 9), d.xmat, atol=1e-5)
+        np.testing.assert_allclose(spos, d.site_xpos, atol=1e-5)
+        np.testing.assert_allclose(smat.reshape(-1, 9), d.site_xmat, atol=1e-5)
+
+
+def test_mjx_kinematics_option_gives_the_same_distances(scenes, kernels, checker):
+    params = kernels[0]
+    other = cm.make_sphere_kernel(scenes[0], padding=0.0, kinematics="mjx")
+    Q = cm.sample_configs(np.random.default_rng(2), 256, "low")
+    checker.params = params
+    ours = checker.distances(Q)
+    theirs = cm.BatchChecker(other, 256).distances(Q)
+    np.testing.assert_allclose(ours, theirs, atol=2e-5)
+
+
+def test_refine_tightens_only_the_nearest_pairs():
+    lb = jnp.array([[0.5, 0.1, 0.3], [0.2, 2.0, 0.05]])
+    exact = jnp.array([[0.6, 0.4, 0.35], [0.25, 2.5, 0.3]]).reshape(-1)
+
+    def f(k, ex=exact):
+        return float(cm._refine(lb, k, lambda i: ex[i]))
+
+    assert f(1) == pytest.approx(0.1)  # 0.05 -> 0.3; the next bound, 0.1, stays
+    assert f(2) == pytest.approx(0.2)  # 0.05 -> 0.3, 0.1 -> 0.4; the bound 0.2 stays
+    assert f(3) == pytest.approx(0.25)  # 0.2 -> 0.25 too; the bound 0.3 stays
+    assert f(6) == pytest.approx(0.25) and f(100) == pytest.approx(0.25)
+    # a "tighter" value below the cheap bound never lowers it (both are lower bounds)
+    assert f(6, exact.at[3].set(0.01)) == pytest.approx(0.2)
+
+
+def test_refining_more_pairs_only_tightens_the_bound(scenes, kernels, checker, monkeypatch):
+    """The broad phase keeps a lower bound: fewer refined pairs give distances <= more pairs."""
+    scene, params = scenes[1], kernels[1]
+    ref = cm.ReferenceChecker(scene)
+    rng = np.random.default_rng(11)
+    Q = cm.sample_configs(rng, 256, "low_lines")
+    T = np.eye(4)
+    T[2, 3] = 0.02
+    out = {}
+    for k in (1, 16, 10_000):
+        monkeypatch.setattr(cm, "NEAR_SPHERE_PAIRS", k)
+        monkeypatch.setattr(cm, "NEAR_BOX_PAIRS", k)
+        c = cm.BatchChecker(params, 256)
+        out[k] = (c.distances(Q), c.distances(Q, finger=0.02, attach_T=T))
+    rd = (ref.min_distances(Q), ref.min_distances(Q, finger=0.02, attach_T=T))
+    for mode in (0, 1):
+        assert np.all(out[1][mode] <= out[16][mode] + 1e-6)
+        assert np.all(out[16][mode] <= out[10_000][mode] + 1e-6)
+        # every one of them is still a lower bound of MuJoCo's distance (to the 1 mm tolerance)
+        for k in out:
+            assert np.all(out[k][mode][rd[mode] < -1e-3] < 0)
+
+
 # ---------------------------------------------------------------------------------------------
 # Shell and signature
 
