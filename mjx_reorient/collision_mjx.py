@@ -41,9 +41,9 @@ import jax
 import jax.numpy as jnp
 import mujoco
 import numpy as np
+import trimesh
 from flax import struct
 from mujoco import mjx
-import trimesh
 from scipy.spatial import ConvexHull
 
 from mjx_reorient import robot
