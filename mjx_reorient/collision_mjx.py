@@ -889,40 +889,18 @@ def _sdf_box(p: jax.Array, pos: jax.Array, rot: jax.Array, half: jax.Array) -> j
 
 
 PLANE_CHUNK = 16
-"""Planes evaluated per step of :func:`_sdf_planes`'s scan."""
-
-
-def _sdf_planes(p: jax.Array, planes: jax.Array) -> jax.Array:
-    """Lower bound of the signed distance of points ``p`` (..., 3) to polytopes (..., P, 4).
-
-    A scan over chunks of :data:`PLANE_CHUNK` planes keeping the running max: one fused
-    reduction over all planes compiled for minutes on an H100 (XLA's reduction emitter), while
-    the scan compiles in seconds and needs no (points x planes) intermediate.
-    """
-    n_planes = planes.shape[-2]
-    n = -(-n_planes // PLANE_CHUNK)
-    extra = n * PLANE_CHUNK - n_planes
-    if extra:
-        filler = jnp.broadcast_to(
-            jnp.array([0.0, 0.0, 0.0, FAR], planes.dtype), planes.shape[:-2] + (extra, 4)
-        )
-        planes = jnp.concatenate([planes, filler], axis=-2)
-    chunks = planes.reshape(planes.shape[:-2] + (n, PLANE_CHUNK, 4))
-    chunks = jnp.moveaxis(chunks, -3, 0)  # (n, ..., PLANE_CHUNK, 4)
-    shape = jnp.broadcast_shapes(p.shape[:-1], planes.shape[:-2])
-    pb = p[..., None, :]
-
-    def step(acc, pl):
-        return jnp.maximum(acc, jnp.max(_dot(pb, pl[..., :3]) - pl[..., 3], axis=-1)), None
-
-    acc, _ = jax.lax.scan(step, jnp.full(shape, -FAR, p.dtype), chunks)
-    return acc
+"""Planes evaluated per step of :func:`_sdf_planes_at`'s scan."""
 
 
 def _sdf_planes_at(p: jax.Array, planes: jax.Array, idx: jax.Array) -> jax.Array:
-    """:func:`_sdf_planes` of points ``p`` (N, 3) to polytopes ``planes[idx]`` (planes (O, P, 4),
-    idx (N,) int), gathering one chunk of planes per scan step (no (N, P, 4) copy) when
-    :data:`PLANE_SCAN`, else all at once."""
+    """Lower bound of the signed distance of points ``p`` (N, 3) to polytopes ``planes[idx]``
+    (planes (O, P, 4) ``[n, h]``, idx (N,) int): ``max(n . p - h)`` over each one's planes.
+
+    With :data:`PLANE_SCAN`, a scan over chunks of :data:`PLANE_CHUNK` planes keeps the running
+    max and gathers one chunk per step: no (N, P, 4) copy, and it compiles in seconds, where one
+    fused reduction over all planes of a larger version of this term compiled for minutes on an
+    H100 (XLA's reduction emitter). Without it, all planes are gathered at once.
+    """
     if not PLANE_SCAN:
         pl = planes[idx]
         return jnp.max(_dot(p[:, None, :], pl[..., :3]) - pl[..., 3], axis=-1)
