@@ -7,6 +7,8 @@ set -u
 OUT=${OUT:-gpu_out}
 mkdir -p "$OUT"
 export PYTHONUNBUFFERED=1
+# One compilation cache for the steps (each step is its own process).
+export JAX_COMPILATION_CACHE_DIR=${JAX_COMPILATION_CACHE_DIR:-/tmp/jax_cache}
 steps=${*:-labels dataset collision}
 nvidia-smi --query-gpu=name,memory.total,driver_version --format=csv > "$OUT/gpu.txt" 2>&1
 python3 -c "import jax; print(jax.__version__, jax.devices())" >> "$OUT/gpu.txt" 2>&1
@@ -16,6 +18,7 @@ for step in $steps; do
     labels)
       timeout "${LABELS_S:-230}" python3 experiments/bench_labels.py --gpu --n-cpu 0 \
         --n-gpu "${N_GPU:-10000}" --batch-gpu "${BATCH_GPU:-4096}" --out "$OUT/labels.json" \
+        ${DENSE_LIMIT:+--dense-limit "$DENSE_LIMIT"} \
         > "$OUT/labels.log" 2>&1 ;;
     dataset)
       timeout "${DATASET_S:-170}" python3 -m mjx_reorient.cli labels --n 10000 --n-test 2500 \

@@ -134,8 +134,10 @@ class BatchedPlannerConfig:
     """Iterations between handing out finished slots and refilling them with queued queries."""
     shortcut_rounds: int = 40
     """Random shortcut attempts per path (even rounds vertex to vertex, odd ones between points)."""
-    shortcut_batch: int = 1024
-    """Paths shortcut together (the stage loops over blocks of this many)."""
+    shortcut_batch: int = 4096
+    """Paths shortcut together (the stage loops over blocks of this many). One block usually
+    holds every path that needs shortcutting (most labels are straight lines); on a GPU a round
+    costs about the same for 100 paths as for 4096."""
     shortcut_patience: int = 12
     """A path stops shortcutting after this many attempts in a row that failed or gained nothing."""
     shortcut_max: float = 2.0
@@ -900,9 +902,20 @@ def _shortcut_block(check_fn, cfg: BatchedPlannerConfig, paths, lengths, keys):
         fails = jnp.where(ok, 0, fails + 1)
         return paths, lengths, jax.random.key_data(ks[:, 0]), fails
 
+    # Rounds stop early once no path of the block can still gain (each one is a straight line
+    # or has failed ``shortcut_patience`` attempts in a row); the result is the same as running
+    # all rounds, since such paths never change again.
+    def cond(c):
+        r, (_, lengths, _, fails) = c
+        return (r < cfg.shortcut_rounds) & jnp.any((lengths > 2) & (fails < cfg.shortcut_patience))
+
+    def body(c):
+        r, state = c
+        return r + 1, round_(r, state)
+
     fails = jnp.zeros(paths.shape[0], jnp.int32)
-    paths, lengths, _, _ = jax.lax.fori_loop(
-        0, cfg.shortcut_rounds, round_, (paths, lengths, keys, fails)
+    _, (paths, lengths, _, _) = jax.lax.while_loop(
+        cond, body, (jnp.int32(0), (paths, lengths, keys, fails))
     )
     return jax.vmap(_dedupe)(paths, lengths)
 

@@ -7,14 +7,19 @@ Every :class:`~mjx_reorient.errors.ReorientError` becomes one line on stderr and
 from __future__ import annotations
 
 import argparse
+import ctypes.util
 import json
 import os
 import sys
 import time
 from pathlib import Path
 
-os.environ.setdefault("MUJOCO_GL", "osmesa")
-os.environ.setdefault("PYOPENGL_PLATFORM", os.environ["MUJOCO_GL"])
+# Offscreen rendering (the demo's PNG) through OSMesa where it is installed. Where it is not (a
+# GPU machine), MUJOCO_GL=osmesa would make `import mujoco` itself fail, so leave it unset there.
+if "MUJOCO_GL" not in os.environ and ctypes.util.find_library("OSMesa"):
+    os.environ["MUJOCO_GL"] = "osmesa"
+if "MUJOCO_GL" in os.environ:
+    os.environ.setdefault("PYOPENGL_PLATFORM", os.environ["MUJOCO_GL"])
 import mjx_reorient.xla_flags  # noqa: E402,F401  (before anything imports jax)
 from mjx_reorient.errors import ReorientError  # noqa: E402
 
