@@ -344,6 +344,13 @@ def test_bad_inputs_raise_project_errors(scenes, kernels):
         cm.sample_configs(np.random.default_rng(0), 3, "everywhere")
     with pytest.raises(InvalidConfig, match="batch_size"):
         cm.BatchChecker(kernels[0], 0)
+    with pytest.raises(InvalidConfig, match="kinematics"):
+        cm.make_sphere_kernel(scenes[0], kinematics="pinocchio")
+    ball_joint = mujoco.MjModel.from_xml_string(
+        "<mujoco><worldbody><body><joint type='ball'/><geom size='.1'/></body></worldbody></mujoco>"
+    )
+    with pytest.raises(InvalidConfig, match="hinge or slide"):
+        cm.make_chain_model(ball_joint)
 
 
 @pytest.mark.slow
