@@ -896,14 +896,11 @@ def _sdf_planes_at(p: jax.Array, planes: jax.Array, idx: jax.Array) -> jax.Array
     """Lower bound of the signed distance of points ``p`` (N, 3) to polytopes ``planes[idx]``
     (planes (O, P, 4) ``[n, h]``, idx (N,) int): ``max(n . p - h)`` over each one's planes.
 
-    With :data:`PLANE_SCAN`, a scan over chunks of :data:`PLANE_CHUNK` planes keeps the running
-    max and gathers one chunk per step: no (N, P, 4) copy, and it compiles in seconds, where one
-    fused reduction over all planes of a larger version of this term compiled for minutes on an
-    H100 (XLA's reduction emitter). Without it, all planes are gathered at once.
+    A scan over chunks of :data:`PLANE_CHUNK` planes keeps the running max and gathers one
+    chunk per step: no (N, P, 4) copy, and it compiles in seconds, where one fused reduction
+    over all planes of a larger version of this term compiled for minutes on an H100 (XLA's
+    reduction emitter).
     """
-    if not PLANE_SCAN:
-        pl = planes[idx]
-        return jnp.max(_dot(p[:, None, :], pl[..., :3]) - pl[..., 3], axis=-1)
     n_planes = planes.shape[-2]
     n = -(-n_planes // PLANE_CHUNK)
     extra = n * PLANE_CHUNK - n_planes
@@ -922,9 +919,6 @@ def _sdf_planes_at(p: jax.Array, planes: jax.Array, idx: jax.Array) -> jax.Array
     acc, _ = jax.lax.scan(step, jnp.full(p.shape[:-1], -FAR, p.dtype), chunks)
     return acc
 
-
-PLANE_SCAN = True
-"""Whether :func:`_sdf_planes_at` scans over chunks of planes (read when tracing)."""
 
 NEAR_SPHERE_PAIRS = 16
 """Sphere-polytope pairs per configuration (and per term) refined with the polytope's planes."""
