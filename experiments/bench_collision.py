@@ -2,7 +2,7 @@
 
 Backends: MuJoCo C in a Python loop (1 thread), ``mujoco.batch`` (``forward`` to
 ``mjSTAGE_POS``), MJX's own contact pipeline (``mjx.kinematics`` + ``mjx.collision``) and the
-planning kernel of :mod:`mjx_reorient.collision_mjx` (``mjx.kinematics`` + spheres/boxes against
+planning kernel of :mod:`mjx_reorient.batch.collision_mjx` (``mjx.kinematics`` + spheres/boxes against
 exact obstacles), the last one with the hand empty and carrying the object. Prints two tables
 (throughput with compile times; agreement rates) and writes everything as JSON to ``--out``.
 
@@ -37,11 +37,11 @@ from scipy.spatial.transform import Rotation  # noqa: E402
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-from mjx_reorient import collision_mjx as cm  # noqa: E402
 from mjx_reorient import robot  # noqa: E402
+from mjx_reorient.batch import collision_mjx as cm  # noqa: E402
 from mjx_reorient.errors import ReorientError  # noqa: E402
-from mjx_reorient.problem import sample_problem  # noqa: E402
-from mjx_reorient.scene import Scene  # noqa: E402
+from mjx_reorient.world.problem import sample_problem  # noqa: E402
+from mjx_reorient.world.scene import Scene  # noqa: E402
 
 KINDS = ("uniform", "lines", "low", "low_lines", "boundary")
 

@@ -16,10 +16,10 @@ import platform
 import time
 from pathlib import Path
 
-from mjx_reorient.execution import ExecConfig, execute_plan
-from mjx_reorient.plan import check_plan, save_plan
-from mjx_reorient.problem import sample_problem
-from mjx_reorient.solvers import SolverConfig, solve_es
+from mjx_reorient.motion.execution import ExecConfig, execute_plan
+from mjx_reorient.motion.plan import check_plan, save_plan
+from mjx_reorient.search.solvers import SolverConfig, solve_es
+from mjx_reorient.world.problem import sample_problem
 
 
 def main() -> None:

@@ -22,8 +22,9 @@ import time
 
 import numpy as np
 
-from mjx_reorient import grasps, ik, objects, robot
-from mjx_reorient.problem import sample_problem
+from mjx_reorient.motion import grasps, ik
+from mjx_reorient.world import objects, robot
+from mjx_reorient.world.problem import sample_problem
 
 
 def _ik_row(name, fn, targets, q_init):

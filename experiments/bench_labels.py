@@ -39,12 +39,13 @@ import jax
 import numpy as np
 from scipy.stats import spearmanr
 
-from mjx_reorient import batched_planner as bp
-from mjx_reorient import ik, labels
-from mjx_reorient.collision import CollisionChecker
+from mjx_reorient.batch import batched_planner as bp
+from mjx_reorient.batch import labels
 from mjx_reorient.geometry import pose_to_matrix
-from mjx_reorient.problem import SampleConfig, sample_problem
-from mjx_reorient.scene import Scene
+from mjx_reorient.motion import ik
+from mjx_reorient.motion.collision import CollisionChecker
+from mjx_reorient.world.problem import SampleConfig, sample_problem
+from mjx_reorient.world.scene import Scene
 
 
 def make_queries(scene, checker, problem, n: int, seed: int, hard_fraction: float):
@@ -70,7 +71,7 @@ def make_queries(scene, checker, problem, n: int, seed: int, hard_fraction: floa
 
 
 def run_ompl(checker, qs, qg, time_limit: float):
-    from mjx_reorient.planning import PlannerConfig, plan_path
+    from mjx_reorient.motion.planning import PlannerConfig, plan_path
 
     cost = np.zeros(len(qs))
     ok = np.zeros(len(qs), bool)
@@ -236,7 +237,7 @@ def main() -> None:
               f"compile {row['compile_s']:.1f} s, dense valid {row['dense_valid']}", flush=True)  # fmt: skip
 
     if args.gpu:
-        from mjx_reorient import collision_mjx
+        from mjx_reorient.batch import collision_mjx
 
         params = collision_mjx.make_sphere_kernel(scene)
         planner = bp.BatchedPlanner(

@@ -26,11 +26,11 @@ from pathlib import Path
 
 import numpy as np
 
-from mjx_reorient import robot
-from mjx_reorient.collision import CollisionChecker
-from mjx_reorient.planning import PlannerConfig, plan_path
-from mjx_reorient.problem import SampleConfig, sample_problem
-from mjx_reorient.scene import Scene
+from mjx_reorient.motion.collision import CollisionChecker
+from mjx_reorient.motion.planning import PlannerConfig, plan_path
+from mjx_reorient.world import robot
+from mjx_reorient.world.problem import SampleConfig, sample_problem
+from mjx_reorient.world.scene import Scene
 
 
 def _obstacle_xy(problem) -> np.ndarray:

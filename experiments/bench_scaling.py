@@ -75,11 +75,11 @@ import numpy as np  # noqa: E402
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from bench_labels import make_queries  # noqa: E402
 
-from mjx_reorient import batched_planner as bp  # noqa: E402
 from mjx_reorient import sharding  # noqa: E402
-from mjx_reorient.collision import CollisionChecker  # noqa: E402
-from mjx_reorient.problem import SampleConfig, sample_problem  # noqa: E402
-from mjx_reorient.scene import Scene  # noqa: E402
+from mjx_reorient.batch import batched_planner as bp  # noqa: E402
+from mjx_reorient.motion.collision import CollisionChecker  # noqa: E402
+from mjx_reorient.world.problem import SampleConfig, sample_problem  # noqa: E402
+from mjx_reorient.world.scene import Scene  # noqa: E402
 
 
 def planner_for(check, cfg, n_devices: int, backend: str) -> bp.BatchedPlanner:

@@ -19,9 +19,10 @@ os.environ.setdefault("XLA_FLAGS", "--xla_cpu_use_fusion_emitters=false")
 
 import numpy as np  # noqa: E402
 
-from mjx_reorient import objects, placements  # noqa: E402
-from mjx_reorient.problem import sample_problem  # noqa: E402
-from mjx_reorient.scene import Scene  # noqa: E402
+from mjx_reorient import placements  # noqa: E402
+from mjx_reorient.world import objects
+from mjx_reorient.world.problem import sample_problem  # noqa: E402
+from mjx_reorient.world.scene import Scene  # noqa: E402
 
 
 def _clear_caches() -> None:

@@ -21,7 +21,7 @@ for step in $steps; do
         ${DENSE_LIMIT:+--dense-limit "$DENSE_LIMIT"} \
         > "$OUT/labels.log" 2>&1 ;;
     dataset)
-      timeout "${DATASET_S:-170}" python3 -m mjx_reorient.cli labels --n 10000 --n-test 2500 \
+      timeout "${DATASET_S:-170}" python3 -m mjx_reorient.cli.main labels --n 10000 --n-test 2500 \
         --backend gpu --batch-size "${BATCH_GPU:-4096}" --out "$OUT/dataset" --no-progress \
         > "$OUT/dataset.log" 2>&1
       rm -f "$OUT"/dataset/chunk-*.npz.tmp ;;

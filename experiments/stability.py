@@ -9,8 +9,8 @@ import argparse
 
 import numpy as np
 
-from mjx_reorient.objects import library_names
-from mjx_reorient.placements import measure_stability
+from mjx_reorient.world.objects import library_names
+from mjx_reorient.world.placements import measure_stability
 
 
 def main() -> None:

@@ -11,13 +11,13 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from mjx_reorient import batched_planner as bp
-from mjx_reorient import costs
-from mjx_reorient.collision import CollisionChecker
+from mjx_reorient.batch import batched_planner as bp
 from mjx_reorient.errors import InvalidConfig
-from mjx_reorient.problem import sample_problem
-from mjx_reorient.robot import HOME_Q, JOINT_LOWER, JOINT_UPPER
-from mjx_reorient.scene import Scene
+from mjx_reorient.motion import costs
+from mjx_reorient.motion.collision import CollisionChecker
+from mjx_reorient.world.problem import sample_problem
+from mjx_reorient.world.robot import HOME_Q, JOINT_LOWER, JOINT_UPPER
+from mjx_reorient.world.scene import Scene
 
 CFG = bp.BatchedPlannerConfig(batch_size=16, max_iters=120, check_block=16384)
 

@@ -11,7 +11,7 @@ import mujoco
 
 def run(*args, cwd=None):
     return subprocess.run(
-        [sys.executable, "-m", "mjx_reorient.cli", *args],
+        [sys.executable, "-m", "mjx_reorient.cli.main", *args],
         capture_output=True,
         text=True,
         cwd=cwd,

@@ -6,12 +6,12 @@ import mujoco
 import numpy as np
 import pytest
 
-from mjx_reorient import robot
-from mjx_reorient.collision import CollisionChecker, bisection_order
 from mjx_reorient.errors import InvalidConfig, InvalidPose
 from mjx_reorient.geometry import invert, matrix_to_pose
-from mjx_reorient.problem import SampleConfig, sample_problem
-from mjx_reorient.scene import Scene
+from mjx_reorient.motion.collision import CollisionChecker, bisection_order
+from mjx_reorient.world import robot
+from mjx_reorient.world.problem import SampleConfig, sample_problem
+from mjx_reorient.world.scene import Scene
 
 # hand pointing down above the table, and the same arm lowered by about 9 cm
 Q_HIGH = np.array([0.0, 0.2, 0.0, -2.2, 0.0, 2.4, 0.785])

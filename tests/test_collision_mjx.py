@@ -16,10 +16,10 @@ from hypothesis import given, settings  # noqa: E402
 from hypothesis import strategies as st  # noqa: E402
 from scipy.spatial.transform import Rotation  # noqa: E402
 
-from mjx_reorient import collision_mjx as cm  # noqa: E402
+from mjx_reorient.batch import collision_mjx as cm  # noqa: E402
 from mjx_reorient.errors import InvalidConfig  # noqa: E402
-from mjx_reorient.problem import sample_problem  # noqa: E402
-from mjx_reorient.scene import Scene  # noqa: E402
+from mjx_reorient.world.problem import sample_problem  # noqa: E402
+from mjx_reorient.world.scene import Scene  # noqa: E402
 
 SEEDS = (1, 3)  # scenes with box and mesh clutter (cylinders, cones, blobs, boxes)
 BATCH = 512
@@ -233,7 +233,7 @@ def test_carried_object_matches_mujoco(scenes, kernels, checker):
 
 
 def test_chain_kinematics_matches_mujoco():
-    from mjx_reorient import robot
+    from mjx_reorient.world import robot
 
     m = robot.load_model()
     d = mujoco.MjData(m)

@@ -21,8 +21,8 @@ from test_plan import (
 )
 
 from mjx_reorient.errors import InvalidConfig
-from mjx_reorient.execution import ExecConfig, ExecResult, execute_plan
-from mjx_reorient.plan import Plan, Step, check_plan
+from mjx_reorient.motion.execution import ExecConfig, ExecResult, execute_plan
+from mjx_reorient.motion.plan import Plan, Step, check_plan
 
 
 @pytest.fixture(scope="module")

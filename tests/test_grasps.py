@@ -1,4 +1,4 @@
-"""Tests of mjx_reorient.grasps: antipodal geometry, posed filtering, transfer, determinism."""
+"""Tests of mjx_reorient.motion.grasps: antipodal geometry, posed filtering, transfer, determinism."""
 
 from __future__ import annotations
 
@@ -10,10 +10,11 @@ import numpy as np
 import pytest
 import trimesh
 
-from mjx_reorient import grasps, objects, placements, robot
 from mjx_reorient.errors import InvalidConfig, InvalidPose
 from mjx_reorient.geometry import invert, matrix_to_pose, pose_to_matrix
-from mjx_reorient.problem import Clutter, Problem, Table
+from mjx_reorient.motion import grasps
+from mjx_reorient.world import objects, placements, robot
+from mjx_reorient.world.problem import Clutter, Problem, Table
 
 CFG = grasps.GraspConfig()
 
@@ -175,7 +176,7 @@ def test_posed_grasps_avoid_clutter():
     assert set(near_wall.index) <= set(free.index)
     _assert_hand_free(cluttered, obj, pose, near_wall)
     # A scene gives the same answer as its problem.
-    from mjx_reorient.scene import Scene
+    from mjx_reorient.world.scene import Scene
 
     via_scene = grasps.posed_grasps(Scene(cluttered), None, pose, gs)
     assert np.array_equal(via_scene.index, near_wall.index)

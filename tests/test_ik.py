@@ -1,4 +1,4 @@
-"""Tests of mjx_reorient.ik: reachable targets are solved, unreachable ones fail, limits hold."""
+"""Tests of mjx_reorient.motion.ik: reachable targets are solved, unreachable ones fail, limits hold."""
 
 from __future__ import annotations
 
@@ -6,9 +6,10 @@ import mujoco
 import numpy as np
 import pytest
 
-from mjx_reorient import ik, robot
 from mjx_reorient.errors import InvalidConfig, InvalidPose
 from mjx_reorient.geometry import rotation_angle
+from mjx_reorient.motion import ik
+from mjx_reorient.world import robot
 
 
 @pytest.fixture(scope="module")
@@ -102,8 +103,8 @@ def test_batch_equals_single_and_deterministic(model):
 
 
 def test_scene_uses_robot_at_origin(model):
-    from mjx_reorient.problem import sample_problem
-    from mjx_reorient.scene import Scene
+    from mjx_reorient.world.problem import sample_problem
+    from mjx_reorient.world.scene import Scene
 
     scene = Scene(sample_problem(0))
     q, targets = _random_targets(1, seed=21)

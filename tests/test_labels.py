@@ -10,9 +10,10 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from mjx_reorient import costs, labels
-from mjx_reorient.batched_planner import BatchedPlannerConfig
+from mjx_reorient.batch import labels
+from mjx_reorient.batch.batched_planner import BatchedPlannerConfig
 from mjx_reorient.errors import InvalidConfig
+from mjx_reorient.motion import costs
 
 # The CLI builds its planner settings as replace(BatchedPlannerConfig(), batch_size, max_iters);
 # the tests use the same so that one compiled planner serves them all.
@@ -60,11 +61,11 @@ def test_small_run_completes_with_consistent_labels(full):
 
 
 def test_labels_are_real_ik_solutions_free_of_collision(full):
-    from mjx_reorient import ik
-    from mjx_reorient.collision import CollisionChecker
     from mjx_reorient.geometry import pose_to_matrix
-    from mjx_reorient.problem import sample_problem
-    from mjx_reorient.scene import Scene
+    from mjx_reorient.motion import ik
+    from mjx_reorient.motion.collision import CollisionChecker
+    from mjx_reorient.world.problem import sample_problem
+    from mjx_reorient.world.scene import Scene
 
     out, _ = full
     d = labels.load_labels(out, "train")
@@ -163,7 +164,7 @@ def test_bad_configs_raise_invalid_config():
 
 
 def test_cli_labels(full, tmp_path, capsys):
-    from mjx_reorient.cli import main
+    from mjx_reorient.cli.main import main
 
     out_full, _ = full
     out = tmp_path / "cli"

@@ -10,7 +10,7 @@ import pytest
 import trimesh
 
 from mjx_reorient.errors import InvalidMesh
-from mjx_reorient.objects import (
+from mjx_reorient.world.objects import (
     MAX_HULL_VERTICES,
     add_object_to_spec,
     build_library_object,

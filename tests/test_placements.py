@@ -7,8 +7,8 @@ import pytest
 
 from mjx_reorient.errors import InvalidPose
 from mjx_reorient.geometry import pose_to_matrix, rotation_angle
-from mjx_reorient.objects import library_names, load_library_object
-from mjx_reorient.placements import (
+from mjx_reorient.world.objects import library_names, load_library_object
+from mjx_reorient.world.placements import (
     candidate_poses,
     candidate_set,
     check_resting,

@@ -17,13 +17,10 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from mjx_reorient import robot
-from mjx_reorient.costs import path_cost, plan_metric, resample_path
 from mjx_reorient.errors import InvalidPlan
 from mjx_reorient.geometry import matrix_to_quat, pose_to_matrix
-from mjx_reorient.objects import load_library_object
-from mjx_reorient.placements import stable_placements
-from mjx_reorient.plan import (
+from mjx_reorient.motion.costs import path_cost, plan_metric, resample_path
+from mjx_reorient.motion.plan import (
     CheckConfig,
     Plan,
     Step,
@@ -32,8 +29,11 @@ from mjx_reorient.plan import (
     plan_paths,
     save_plan,
 )
-from mjx_reorient.problem import Clutter, Problem, save_problem
-from mjx_reorient.scene import Scene
+from mjx_reorient.world import robot
+from mjx_reorient.world.objects import load_library_object
+from mjx_reorient.world.placements import stable_placements
+from mjx_reorient.world.problem import Clutter, Problem, save_problem
+from mjx_reorient.world.scene import Scene
 
 # ---------------------------------------------------------------------------------------------
 # Test-only plan builder

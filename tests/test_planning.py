@@ -9,13 +9,14 @@ import time
 import numpy as np
 import pytest
 
-from mjx_reorient import costs, robot
-from mjx_reorient.collision import CollisionChecker
 from mjx_reorient.errors import InvalidConfig
 from mjx_reorient.geometry import invert
-from mjx_reorient.planning import STATUSES, PlannerConfig, plan_path
-from mjx_reorient.problem import Clutter, SampleConfig, sample_problem, validate_problem
-from mjx_reorient.scene import Scene
+from mjx_reorient.motion import costs
+from mjx_reorient.motion.collision import CollisionChecker
+from mjx_reorient.motion.planning import STATUSES, PlannerConfig, plan_path
+from mjx_reorient.world import robot
+from mjx_reorient.world.problem import Clutter, SampleConfig, sample_problem, validate_problem
+from mjx_reorient.world.scene import Scene
 
 # the arm reaching low to the left and to the right of a tall box in front of the robot
 Q_LEFT = np.array([0.7, 0.5, 0.0, -2.0, 0.0, 2.5, 0.785])

@@ -8,8 +8,8 @@ import numpy as np
 import pytest
 
 from mjx_reorient.errors import InvalidMesh, InvalidPose, InvalidProblem
-from mjx_reorient.problem import load_problem, sample_problem, save_problem
-from mjx_reorient.robot import HOME_Q
+from mjx_reorient.world.problem import load_problem, sample_problem, save_problem
+from mjx_reorient.world.robot import HOME_Q
 
 
 @pytest.fixture(scope="module")

@@ -12,9 +12,9 @@ import mujoco
 import numpy as np
 import pytest
 
-from mjx_reorient import robot
 from mjx_reorient.errors import InvalidConfig
 from mjx_reorient.geometry import matrix_to_quat, rotation_angle
+from mjx_reorient.world import robot
 
 
 @pytest.fixture(scope="module")

@@ -6,8 +6,8 @@ import mujoco
 import numpy as np
 import pytest
 
-from mjx_reorient.problem import sample_problem
-from mjx_reorient.scene import Scene, scene_point_cloud, write_scene_xml
+from mjx_reorient.world.problem import sample_problem
+from mjx_reorient.world.scene import Scene, scene_point_cloud, write_scene_xml
 
 
 @pytest.fixture(scope="module")

@@ -18,8 +18,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from mjx_reorient import labels, sharding
-from mjx_reorient.batched_planner import BatchedPlannerConfig
+from mjx_reorient.batch import labels, sharding
+from mjx_reorient.batch.batched_planner import BatchedPlannerConfig
 from mjx_reorient.errors import InvalidConfig
 
 N_DEVICES = 4
@@ -36,8 +36,8 @@ from pathlib import Path
 import mjx_reorient.xla_flags  # before jax
 import jax
 import numpy as np
-from mjx_reorient import batched_planner as bp, labels, sharding
-from mjx_reorient.robot import HOME_Q
+from mjx_reorient.batch import batched_planner as bp, labels, sharding
+from mjx_reorient.world.robot import HOME_Q
 cfg = labels.LabelConfig.from_dict(json.loads(sys.argv[1]))
 out = Path(sys.argv[2])
 full = labels.generate_labels(cfg, out / "sharded", progress=False, backend="cpu")
@@ -145,7 +145,7 @@ def test_device_counts_that_do_not_exist_are_refused(tmp_path):
 
 
 def test_cli_devices_flag(runs, tmp_path, capsys):
-    from mjx_reorient.cli import main
+    from mjx_reorient.cli.main import main
 
     out, _ = runs
     base = ["labels", "--n", "24", "--n-test", "8", "--seed", "11", "--scenes", "0,1",
@@ -183,7 +183,7 @@ def test_two_processes_with_jax_distributed_equal_the_one_device_run(runs, tmp_p
     """Two processes of two CPU devices each on localhost, as on two hosts sharing --out."""
     out, _ = runs
     port = _free_port()
-    argv = [sys.executable, "-m", "mjx_reorient.cli", "labels", "--n", "24", "--n-test", "8",
+    argv = [sys.executable, "-m", "mjx_reorient.cli.main", "labels", "--n", "24", "--n-test", "8",
             "--seed", "11", "--scenes", "0,1", "--batch-size", "4", "--max-iters", "100",
             "--chunk-size", "16", "--backend", "cpu", "--no-progress", "--out", str(tmp_path / "mp"),
             "--coordinator", f"localhost:{port}", "--num-processes", "2"]  # fmt: skip

@@ -9,10 +9,10 @@ import numpy as np
 import pytest
 import trimesh
 
-from mjx_reorient.execution import ExecConfig, execute_plan
-from mjx_reorient.plan import check_plan, load_plan, save_plan
-from mjx_reorient.problem import load_problem
-from mjx_reorient.solvers import SolverConfig, solve_es
+from mjx_reorient.motion.execution import ExecConfig, execute_plan
+from mjx_reorient.motion.plan import check_plan, load_plan, save_plan
+from mjx_reorient.search.solvers import SolverConfig, solve_es
+from mjx_reorient.world.problem import load_problem
 
 BOX = (0.08, 0.04, 0.03)  # extents [m] of the test box: graspable across y from above
 

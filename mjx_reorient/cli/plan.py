@@ -9,9 +9,9 @@ __all__ = ["register"]
 
 
 def cmd_solve(args) -> int:
-    from mjx_reorient.plan import save_plan
-    from mjx_reorient.problem import load_problem
-    from mjx_reorient.solvers import SOLVERS, SolverConfig, solve
+    from mjx_reorient.motion.plan import save_plan
+    from mjx_reorient.search.solvers import SOLVERS, SolverConfig, solve
+    from mjx_reorient.world.problem import load_problem
 
     problem = load_problem(args.problem)
     if args.solver not in SOLVERS:
@@ -37,7 +37,7 @@ def cmd_solve(args) -> int:
 
 
 def cmd_check(args) -> int:
-    from mjx_reorient.plan import check_plan, load_plan
+    from mjx_reorient.motion.plan import check_plan, load_plan
 
     plan, problem = load_plan(args.plan)
     report = check_plan(plan, problem)
@@ -58,8 +58,8 @@ def cmd_check(args) -> int:
 
 
 def cmd_execute(args) -> int:
-    from mjx_reorient.execution import ExecConfig, execute_plan
-    from mjx_reorient.plan import load_plan
+    from mjx_reorient.motion.execution import ExecConfig, execute_plan
+    from mjx_reorient.motion.plan import load_plan
 
     plan, problem = load_plan(args.plan)
     if plan.status != "solved":

@@ -33,10 +33,10 @@ import mujoco
 import numpy as np
 import trimesh
 
-from mjx_reorient import objects as objlib
-from mjx_reorient import robot
 from mjx_reorient.errors import InvalidConfig
 from mjx_reorient.geometry import check_pose, invert, pose_to_matrix
+from mjx_reorient.world import objects as objlib
+from mjx_reorient.world import robot
 
 __all__ = [
     "GraspConfig",
@@ -370,7 +370,7 @@ class HandChecker:
         object_margin: float = 0.0005,
     ):
         if problem is not None:
-            from mjx_reorient import scene as scenelib
+            from mjx_reorient.world import scene as scenelib
 
             spec = scenelib.build_spec(dataclasses.replace(problem, obj=obj))
             for el in list(spec.excludes) + list(spec.equalities) + list(spec.actuators):
@@ -810,8 +810,8 @@ def posed_grasps(
     are checked in one batch against a hand-and-obstacles model built once per scene and object.
 
     Args:
-        scene_or_problem: a :class:`~mjx_reorient.scene.Scene` or a
-            :class:`~mjx_reorient.problem.Problem` (its table and clutter are the obstacles).
+        scene_or_problem: a :class:`~mjx_reorient.world.scene.Scene` or a
+            :class:`~mjx_reorient.world.problem.Problem` (its table and clutter are the obstacles).
         obj: the object the grasps belong to; None means the problem's object.
         pose: (7,) object pose in the world.
         grasps: the object's grasps in its frame (from :meth:`GraspPlanner.object_grasps`).

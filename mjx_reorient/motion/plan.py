@@ -40,8 +40,6 @@ from pathlib import Path
 import mujoco
 import numpy as np
 
-from mjx_reorient import placements, robot
-from mjx_reorient.costs import path_cost, plan_metric
 from mjx_reorient.errors import InvalidPlan, ReorientError
 from mjx_reorient.geometry import (
     invert,
@@ -51,7 +49,9 @@ from mjx_reorient.geometry import (
     rotation_angle,
 )
 from mjx_reorient.jsonio import read_json
-from mjx_reorient.problem import Problem, load_problem, save_problem
+from mjx_reorient.motion.costs import path_cost, plan_metric
+from mjx_reorient.world import placements, robot
+from mjx_reorient.world.problem import Problem, load_problem, save_problem
 
 __all__ = [
     "FORMAT",
@@ -260,7 +260,7 @@ class Plan:
     reason: str = ""
     """Why there is no solution (required for ``no_solution``)."""
     cost: float | None = None
-    """The paper's plan metric (:func:`mjx_reorient.costs.plan_metric`), as the solver computed it."""
+    """The paper's plan metric (:func:`mjx_reorient.motion.costs.plan_metric`), as the solver computed it."""
     time_s: float | None = None
     """Wall-clock planning time in [s]."""
     first_solution_s: float | None = None
@@ -445,12 +445,12 @@ def save_plan(plan: Plan, path: str | Path, problem: Problem) -> Path:
         plan: the plan.
         path: the plan file, e.g. ``out/plan.json``.
         problem: the problem the plan solves (written with mesh paths relative to the plan's
-            directory; the scene MJCF via :func:`mjx_reorient.scene.write_scene_xml`).
+            directory; the scene MJCF via :func:`mjx_reorient.world.scene.write_scene_xml`).
 
     Returns:
         The plan file's path.
     """
-    from mjx_reorient.scene import write_scene_xml
+    from mjx_reorient.world.scene import write_scene_xml
 
     plan_path, problem_path, scene_path = plan_paths(path)
     plan_path.parent.mkdir(parents=True, exist_ok=True)
@@ -560,7 +560,7 @@ class CheckReport:
     """One line per broken rule, naming the step index and waypoint (at most ``max_errors``)."""
     stats: dict
     """``n_steps``, ``n_moves``, ``n_waypoints``, ``n_configs_checked``, ``joint_path_rad``
-    (summed L2 length of all moves), ``move_cost`` (:func:`~mjx_reorient.costs.plan_metric` of
+    (summed L2 length of all moves), ``move_cost`` (:func:`~mjx_reorient.motion.costs.plan_metric` of
     the moves' path costs), ``n_releases``, ``final_pos_err`` [m], ``final_rot_err`` [rad],
     ``n_errors`` (including unlisted ones), ``check_time_s`` [s]."""
 
@@ -592,7 +592,7 @@ class _Checker:
     """Kinematic replay of a plan on the problem's scene; host-side state and ids."""
 
     def __init__(self, problem: Problem, config: CheckConfig):
-        from mjx_reorient.scene import Scene
+        from mjx_reorient.world.scene import Scene
 
         self.cfg = config
         self.problem = problem
@@ -898,7 +898,7 @@ class _Checker:
 def check_plan(plan: Plan, problem: Problem, config: CheckConfig = CheckConfig()) -> CheckReport:
     """Validate a plan kinematically against the problem's scene (no dynamics).
 
-    The scene is :class:`mjx_reorient.scene.Scene` of ``problem``; each configuration is checked
+    The scene is :class:`mjx_reorient.world.scene.Scene` of ``problem``; each configuration is checked
     with MuJoCo's ``mj_kinematics`` + ``mj_collision``. The rules (tolerances in
     :class:`CheckConfig`):
 

@@ -31,8 +31,8 @@ def _fmt_pose(p) -> str:
 
 
 def cmd_scene(args) -> int:
-    from mjx_reorient.problem import load_problem
-    from mjx_reorient.scene import write_scene_xml
+    from mjx_reorient.world.problem import load_problem
+    from mjx_reorient.world.scene import write_scene_xml
 
     problem = load_problem(args.problem)
     out = write_scene_xml(problem, args.out)
@@ -41,7 +41,7 @@ def cmd_scene(args) -> int:
 
 
 def cmd_sample_problem(args) -> int:
-    from mjx_reorient.problem import SampleConfig, sample_problem, save_problem
+    from mjx_reorient.world.problem import SampleConfig, sample_problem, save_problem
 
     problem = sample_problem(
         args.seed, SampleConfig(n_clutter=args.clutter), object_name=args.object
@@ -55,8 +55,8 @@ def cmd_sample_problem(args) -> int:
 
 
 def cmd_candidates(args) -> int:
-    from mjx_reorient.placements import candidate_poses
-    from mjx_reorient.problem import load_problem
+    from mjx_reorient.world.placements import candidate_poses
+    from mjx_reorient.world.problem import load_problem
 
     if args.m < 1 or args.n < 1:
         from mjx_reorient.errors import InvalidConfig
@@ -81,10 +81,10 @@ def _print_candidates(poses) -> None:
 
 
 def cmd_demo(args) -> int:
-    from mjx_reorient.placements import candidate_poses
-    from mjx_reorient.problem import SampleConfig, sample_problem, save_problem
-    from mjx_reorient.render import render_png
-    from mjx_reorient.scene import Scene, write_scene_xml
+    from mjx_reorient.world.placements import candidate_poses
+    from mjx_reorient.world.problem import SampleConfig, sample_problem, save_problem
+    from mjx_reorient.world.render import render_png
+    from mjx_reorient.world.scene import Scene, write_scene_xml
 
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
@@ -157,7 +157,7 @@ def _extensions():
     import importlib
 
     regs = []
-    for name in ("mjx_reorient.cli_plan", "mjx_reorient.cli_labels"):
+    for name in ("mjx_reorient.cli.plan", "mjx_reorient.cli.labels"):
         try:
             mod = importlib.import_module(name)
         except ModuleNotFoundError as e:

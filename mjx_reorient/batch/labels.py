@@ -4,7 +4,7 @@ Each sample (the paper's Sec. IV-A) is a pair of tcp poses above the table of on
 scenes (``sample_problem(seed)``; the problem's object rests at its start pose and counts as one
 more obstacle). Both poses are solved to arm configurations with IK (``ik.solve_ik_batch``, from the
 home configuration, collision-free solutions only); the pair is planned with the batched RRT-Connect
-(:mod:`mjx_reorient.batched_planner`) and labelled with the paper's cost ``0.1 * path_len``, or
+(:mod:`mjx_reorient.batch.batched_planner`) and labelled with the paper's cost ``0.1 * path_len``, or
 ``costs.FAIL_COST`` = 20 when IK or planning fails (such samples are kept, as in the paper).
 
 Poses: positions uniform in a sector of a cylinder around the base (radius ``reach``, azimuth
@@ -29,7 +29,7 @@ Resumable: sample ``i`` depends only on ``(seed, i)`` (its poses come from
 be computed in any order and a killed run, started again with the same command, continues after the
 last finished chunk and ends with exactly the dataset of an uninterrupted run.
 
-Scaling out (:mod:`mjx_reorient.sharding`): the planner's queries of a chunk are split over the
+Scaling out (:mod:`mjx_reorient.batch.sharding`): the planner's queries of a chunk are split over the
 ``devices`` of this process (``shard_map``), which gives the same labels as one device, so the
 device count is recorded in ``metadata.json`` but is not part of ``config.json``: a run may be
 continued on another number of devices. Under ``jax.distributed`` each process computes the chunks
@@ -51,9 +51,10 @@ from pathlib import Path
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from mjx_reorient import costs, sharding
-from mjx_reorient.batched_planner import BatchedPlanner, BatchedPlannerConfig, resolve_backend
+from mjx_reorient.batch import sharding
+from mjx_reorient.batch.batched_planner import BatchedPlanner, BatchedPlannerConfig, resolve_backend
 from mjx_reorient.errors import InvalidConfig
+from mjx_reorient.motion import costs
 
 __all__ = [
     "ENCODINGS",
@@ -376,10 +377,10 @@ class _Scenes:
     """The scenes of a run with their checkers (host) and planner parameters (device)."""
 
     def __init__(self, cfg: LabelConfig, backend: str):
-        from mjx_reorient import batched_planner as bp
-        from mjx_reorient.collision import CollisionChecker
-        from mjx_reorient.problem import SampleConfig, sample_problem
-        from mjx_reorient.scene import Scene
+        from mjx_reorient.batch import batched_planner as bp
+        from mjx_reorient.motion.collision import CollisionChecker
+        from mjx_reorient.world.problem import SampleConfig, sample_problem
+        from mjx_reorient.world.scene import Scene
 
         self.problems = [
             sample_problem(s, SampleConfig(n_clutter=cfg.n_clutter)) for s in cfg.scene_seeds
@@ -397,7 +398,7 @@ class _Scenes:
             self.check = self.cpu
             self.params = [np.int32(i) for i in range(len(self.scenes))]
         else:
-            from mjx_reorient import collision_mjx
+            from mjx_reorient.batch import collision_mjx
 
             # One padded size for every scene: one compiled planner serves them all.
             kernels = [collision_mjx.make_sphere_kernel(s) for s in self.scenes]
@@ -422,8 +423,8 @@ class _Scenes:
 def _solve_ik(
     scenes: _Scenes, sid: int, poses: np.ndarray, ik_seeds: int
 ) -> tuple[np.ndarray, np.ndarray]:
-    from mjx_reorient import ik
     from mjx_reorient.geometry import pose_to_matrix
+    from mjx_reorient.motion import ik
 
     if len(poses) == 0:
         return np.zeros(0, bool), np.zeros((0, 7))
@@ -699,7 +700,7 @@ def generate_labels(
             _prepare_dir(out_dir, fp)
         except InvalidConfig as e:
             error = e
-    _barrier("mjx_reorient.labels: out dir prepared")
+    _barrier("mjx_reorient.batch.labels: out dir prepared")
     if error is not None:
         raise error
     if jax.process_index() != 0:

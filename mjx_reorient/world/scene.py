@@ -15,10 +15,10 @@ from pathlib import Path
 import mujoco
 import numpy as np
 
-from mjx_reorient import objects as objlib
-from mjx_reorient import robot
 from mjx_reorient.geometry import pose_to_matrix
-from mjx_reorient.problem import Problem, Table
+from mjx_reorient.world import objects as objlib
+from mjx_reorient.world import robot
+from mjx_reorient.world.problem import Problem, Table
 
 __all__ = ["Scene", "build_spec", "write_scene_xml", "scene_point_cloud", "OBJECT_BODY"]
 

@@ -1,6 +1,6 @@
 """Collision checking of Panda arm configurations against a scene, on MuJoCo C.
 
-:class:`CollisionChecker` is built once per :class:`~mjx_reorient.scene.Scene`. Its constructor
+:class:`CollisionChecker` is built once per :class:`~mjx_reorient.world.scene.Scene`. Its constructor
 does all host-side setup: it copies the scene's spec, adds a second copy of the object's collision
 pieces as a body fixed to the hand (the *held* object), resolves every id, and sets the geoms'
 ``contype``/``conaffinity`` bits so that MuJoCo's own broadphase generates only the pairs that
@@ -40,10 +40,10 @@ from functools import lru_cache
 import mujoco
 import numpy as np
 
-from mjx_reorient import robot
 from mjx_reorient.errors import InvalidConfig, InvalidPose
 from mjx_reorient.geometry import check_pose, matrix_to_quat
-from mjx_reorient.scene import OBJECT_BODY
+from mjx_reorient.world import robot
+from mjx_reorient.world.scene import OBJECT_BODY
 
 __all__ = [
     "DEFAULT_PADDING",

@@ -3,7 +3,7 @@
 The planning kernel (:func:`check_config`) takes the body poses from the robot's kinematic chain
 written out in JAX (:func:`chain_kinematics`, MuJoCo's frames; ``mujoco.mjx.kinematics`` is the
 ``kinematics="mjx"`` option) and replaces MJX's contact pipeline (whose capsule-box test misses contacts, see LEADS.md) by simple,
-conservative geometry built once on the host from a :class:`~mjx_reorient.scene.Scene`:
+conservative geometry built once on the host from a :class:`~mjx_reorient.world.scene.Scene`:
 
 * robot capsules (and spheres) become chains of spheres whose union covers the capsule, at most
   ``capsule_tolerance`` [m] larger than it; robot boxes (hand, fingers, base) stay exact boxes;
@@ -46,9 +46,9 @@ from flax import struct
 from mujoco import mjx
 from scipy.spatial import ConvexHull
 
-from mjx_reorient import robot
 from mjx_reorient.errors import InvalidConfig
 from mjx_reorient.geometry import check_pose, pose_to_matrix
+from mjx_reorient.world import robot
 
 __all__ = [
     "FAR",
@@ -620,7 +620,7 @@ def make_sphere_kernel(
     """Build the planning kernel's arrays for a scene (host side, once).
 
     Args:
-        scene: a :class:`mjx_reorient.scene.Scene`; its ``data`` gives the obstacles' poses.
+        scene: a :class:`mjx_reorient.world.scene.Scene`; its ``data`` gives the obstacles' poses.
         padding: safety margin [m] between the robot (or the carried object) and obstacles, >= 0.
             2 mm keeps false alarms under 1% of free configurations (0.66% on 80k sampled
             configurations, BENCHMARKS.md; 5 mm gave 1.43%) and missed no contact.

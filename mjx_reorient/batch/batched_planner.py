@@ -38,7 +38,7 @@ the batch size, the other queries or the refill schedule (the collision checks a
 configuration). That makes the queries data parallel: with a ``mesh`` (``sharding.query_mesh``)
 the queue is split over the mesh's devices and every stage runs per device under ``shard_map``,
 with ``batch_size`` slots on each device, and the results equal those of one device. Costs are
-the paper's (:mod:`mjx_reorient.costs`), computed on the host in float64 from the returned paths.
+the paper's (:mod:`mjx_reorient.motion.costs`), computed on the host in float64 from the returned paths.
 """
 
 from __future__ import annotations
@@ -56,9 +56,10 @@ import jax.numpy as jnp
 import numpy as np
 from jax.experimental.buffer_callback import buffer_callback
 
-from mjx_reorient import costs, sharding
+from mjx_reorient.batch import sharding
 from mjx_reorient.errors import InvalidConfig
-from mjx_reorient.robot import FINGER_MAX, JOINT_LOWER, JOINT_UPPER
+from mjx_reorient.motion import costs
+from mjx_reorient.world.robot import FINGER_MAX, JOINT_LOWER, JOINT_UPPER
 
 __all__ = [
     "CheckFn",
@@ -268,7 +269,7 @@ def mujoco_check_fn(checkers, lower=JOINT_LOWER, upper=JOINT_UPPER) -> CheckFn:
 
     Args:
         checkers: one object, or a list of them, with ``is_valid_batch(Q (M, 7) float64) -> (M,)
-            bool`` (True = free), e.g. ``mjx_reorient.collision.CollisionChecker``. ``params`` is
+            bool`` (True = free), e.g. ``mjx_reorient.motion.collision.CollisionChecker``. ``params`` is
             the index of the checker to use (0 by default; pass another to ``plan``).
         lower, upper: (7,) joint limits in [rad]; the float32 configurations are clipped into them
             (float32 round-off can put a configuration at a limit 1e-7 rad outside it).
@@ -328,7 +329,7 @@ def kernel_check_fn(
 
     Args:
         check_config: ``check_config(params, q (7,), finger, attach_T) -> (collides, signed_distance)``
-            (``mjx_reorient.collision_mjx.check_config``).
+            (``mjx_reorient.batch.collision_mjx.check_config``).
         params: the kernel's parameter pytree (``collision_mjx.make_sphere_kernel(scene)``).
         finger: opening of each finger in [m] during the motion.
         chunk: rows evaluated per kernel call (bounds memory).
@@ -386,7 +387,7 @@ def make_check_fn(
     """Build the collision backend for ``scene``: ``"cpu"`` (MuJoCo C), ``"gpu"`` (sphere kernel).
 
     Args:
-        scene: the :class:`~mjx_reorient.scene.Scene`; the object rests where ``scene.data`` has
+        scene: the :class:`~mjx_reorient.world.scene.Scene`; the object rests where ``scene.data`` has
             it and counts as an obstacle.
         backend: ``"cpu"``, ``"gpu"`` or ``"auto"`` (:func:`resolve_backend`).
         padding: safety padding in [m]; default: each backend's own default.
@@ -397,13 +398,13 @@ def make_check_fn(
     """
     backend = resolve_backend(backend)
     if backend == "cpu":
-        from mjx_reorient import collision
+        from mjx_reorient.motion import collision
 
         pad = collision.DEFAULT_PADDING if padding is None else padding
         return mujoco_check_fn(
             collision.CollisionChecker(scene, padding=pad, finger_opening=2 * finger)
         )
-    from mjx_reorient import collision_mjx
+    from mjx_reorient.batch import collision_mjx
 
     kw = {} if padding is None else {"padding": padding}
     params = collision_mjx.make_sphere_kernel(scene, **kw)
@@ -1038,7 +1039,7 @@ class BatchedPlanner:
         lower, upper: (7,) joint limits in [rad] for sampling; the Panda's by default.
         device: a ``jax.Device`` to run on (e.g. the host CPU for the MuJoCo C backend on a GPU
             machine); default JAX's default device.
-        mesh: a 1-D mesh with axis ``"q"`` (:func:`mjx_reorient.sharding.query_mesh`) to split
+        mesh: a 1-D mesh with axis ``"q"`` (:func:`mjx_reorient.batch.sharding.query_mesh`) to split
             the queries over its devices, ``batch_size`` slots on each; not with ``device``.
             The results equal those of one device.
 

@@ -13,7 +13,7 @@ silently wrong configuration.
   ``Configuration`` is built once per model and cached.
 * ``solver="dls"`` is a damped-least-squares Newton iteration vectorized over all targets and
   seeds at once: forward kinematics and the geometric Jacobian come from Franka's DH table
-  (:mod:`mjx_reorient.robot`, which the MJCF is written from); joint limits by clipping, and a
+  (:mod:`mjx_reorient.world.robot`, which the MJCF is written from); joint limits by clipping, and a
   joint pinned at a limit is taken out of the step so the others make up for it. Only the final
   check uses MuJoCo (a model whose arm differs from the DH table gets failures, not wrong
   answers).
@@ -21,7 +21,7 @@ silently wrong configuration.
   iteration costs less than a dls iteration on one target, while dls on 200 targets at once is
   about 8 times faster per target than mink one by one (``experiments/bench_ik.py``).
 
-A :class:`~mjx_reorient.scene.Scene` is solved on the robot-only model: the scene puts the
+A :class:`~mjx_reorient.world.scene.Scene` is solved on the robot-only model: the scene puts the
 Panda's base at the world origin, exactly as the robot model does, and the smaller model makes
 each iteration cheaper.
 """
@@ -38,9 +38,9 @@ import mujoco
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from mjx_reorient import robot
 from mjx_reorient.errors import InvalidConfig, InvalidPose
 from mjx_reorient.geometry import rotation_angle
+from mjx_reorient.world import robot
 
 __all__ = ["IKConfig", "IKResult", "solve_ik", "solve_ik_batch", "tcp_pose", "SOLVERS"]
 
@@ -432,7 +432,7 @@ def solve_ik(
 
     Args:
         model_or_scene: an ``MjModel`` with the Panda's joints and ``tcp`` site, or a
-            :class:`~mjx_reorient.scene.Scene` (solved on the robot-only model).
+            :class:`~mjx_reorient.world.scene.Scene` (solved on the robot-only model).
         target_tcp: tcp transform in the world, shape (4, 4), [m].
         q_init: first start in [rad], shape (7,); default :data:`robot.HOME_Q`. Clipped into the
             joint limits.

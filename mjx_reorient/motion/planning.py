@@ -1,7 +1,7 @@
 """Joint-space motion planning for the Panda arm with OMPL, checked by MuJoCo C.
 
 :func:`plan_path` answers one query ``q_start -> q_goal`` in the scene of a
-:class:`~mjx_reorient.collision.CollisionChecker` (whatever it holds at the moment: free fingers or
+:class:`~mjx_reorient.motion.collision.CollisionChecker` (whatever it holds at the moment: free fingers or
 an attached object). The steps are:
 
 1. start and goal are checked first (OMPL would spend its whole time limit on a goal in collision);
@@ -16,8 +16,8 @@ an attached object). The steps are:
    again with half the resolution (up to ``max_repairs`` times) and a colliding path is never
    returned.
 
-The returned path is resampled at :data:`mjx_reorient.costs.RESAMPLE_STEP` and its cost is
-:func:`mjx_reorient.costs.path_cost` (``0.1 * path_len``; :data:`~mjx_reorient.costs.FAIL_COST` on
+The returned path is resampled at :data:`mjx_reorient.motion.costs.RESAMPLE_STEP` and its cost is
+:func:`mjx_reorient.motion.costs.path_cost` (``0.1 * path_len``; :data:`~mjx_reorient.motion.costs.FAIL_COST` on
 failure).
 """
 
@@ -29,9 +29,9 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
-from mjx_reorient import costs
-from mjx_reorient.collision import DENSE_RESOLUTION, CollisionChecker
 from mjx_reorient.errors import InvalidConfig
+from mjx_reorient.motion import costs
+from mjx_reorient.motion.collision import DENSE_RESOLUTION, CollisionChecker
 
 __all__ = [
     "PLANNERS",
@@ -162,7 +162,7 @@ class PathResult:
 
 
 def _joint_bounds():
-    from mjx_reorient.robot import JOINT_LOWER, JOINT_UPPER
+    from mjx_reorient.world.robot import JOINT_LOWER, JOINT_UPPER
 
     return np.asarray(JOINT_LOWER, dtype=float), np.asarray(JOINT_UPPER, dtype=float)
 

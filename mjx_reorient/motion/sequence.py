@@ -9,8 +9,8 @@ For a reorientation pose ``p_I`` and grasps ``g_0`` (at the start pose ``p_0``) 
 4. ``g_I -> g_I^T``: lift, transit while holding, set-down at ``p_T``, *release*, retreat.
 
 When ``p_I = p_T`` the direct sequence is segments 1 and 2 (with a final retreat). The cost of a
-segment is :func:`mjx_reorient.costs.path_cost` of its whole joint path (transit plus the
-straight pieces); an IK or planning failure costs :data:`~mjx_reorient.costs.FAIL_COST`. The
+segment is :func:`mjx_reorient.motion.costs.path_cost` of its whole joint path (transit plus the
+straight pieces); an IK or planning failure costs :data:`~mjx_reorient.motion.costs.FAIL_COST`. The
 plan metric is ``10 * sum(segment costs)`` (the paper's Table II).
 
 :class:`Sequencer` holds one scene's collision checker and caches every segment it has planned by
@@ -26,16 +26,16 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
-from mjx_reorient import robot
-from mjx_reorient.collision import CollisionChecker
-from mjx_reorient.costs import FAIL_COST, path_cost, plan_metric, resample_path
 from mjx_reorient.errors import InvalidConfig
 from mjx_reorient.geometry import invert, pose_to_matrix
-from mjx_reorient.ik import IKConfig, solve_ik, tcp_pose
-from mjx_reorient.plan import Step
-from mjx_reorient.planning import PlannerConfig, plan_path
-from mjx_reorient.problem import Problem
-from mjx_reorient.scene import Scene
+from mjx_reorient.motion.collision import CollisionChecker
+from mjx_reorient.motion.costs import FAIL_COST, path_cost, plan_metric, resample_path
+from mjx_reorient.motion.ik import IKConfig, solve_ik, tcp_pose
+from mjx_reorient.motion.plan import Step
+from mjx_reorient.motion.planning import PlannerConfig, plan_path
+from mjx_reorient.world import robot
+from mjx_reorient.world.problem import Problem
+from mjx_reorient.world.scene import Scene
 
 __all__ = ["SequenceConfig", "Segment", "SequenceResult", "Sequencer"]
 

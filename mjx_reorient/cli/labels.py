@@ -34,7 +34,7 @@ def _int_list(text: str) -> tuple[int, ...]:
 
 def register(subparsers) -> None:
     """Add the ``labels`` subcommand to the main CLI's subparsers."""
-    from mjx_reorient.labels import ENCODINGS, LabelConfig
+    from mjx_reorient.batch.labels import ENCODINGS, LabelConfig
 
     d = LabelConfig()
     p = subparsers.add_parser(
@@ -109,13 +109,13 @@ def register(subparsers) -> None:
 
 
 def config_from_args(args):
-    """The :class:`~mjx_reorient.labels.LabelConfig` of parsed arguments.
+    """The :class:`~mjx_reorient.batch.labels.LabelConfig` of parsed arguments.
 
     Raises:
         InvalidConfig: a value out of range (one line naming the flag's field).
     """
-    from mjx_reorient.batched_planner import BatchedPlannerConfig
-    from mjx_reorient.labels import LabelConfig
+    from mjx_reorient.batch.batched_planner import BatchedPlannerConfig
+    from mjx_reorient.batch.labels import LabelConfig
 
     for flag, v in (("--n", args.n), ("--n-test", args.n_test), ("--seed", args.seed)):
         if v < 0:
@@ -145,8 +145,8 @@ def config_from_args(args):
 
 
 def cmd_labels(args) -> int:
-    """Run :func:`mjx_reorient.labels.generate_labels` and print a summary."""
-    from mjx_reorient.labels import generate_labels
+    """Run :func:`mjx_reorient.batch.labels.generate_labels` and print a summary."""
+    from mjx_reorient.batch.labels import generate_labels
 
     cfg = config_from_args(args)
     out = Path(args.out)
@@ -154,7 +154,7 @@ def cmd_labels(args) -> int:
         raise InvalidConfig(f"--out {out}: exists and is not a directory")
     explicit = (args.coordinator, args.num_processes, args.process_id)
     if args.distributed or any(v is not None for v in explicit):
-        from mjx_reorient.sharding import initialize_distributed
+        from mjx_reorient.batch.sharding import initialize_distributed
 
         try:
             initialize_distributed(*explicit)

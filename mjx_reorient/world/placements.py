@@ -20,7 +20,7 @@ from scipy.spatial import ConvexHull, QhullError
 from scipy.spatial.transform import Rotation
 
 from mjx_reorient.geometry import check_pose, matrix_to_pose, pose_to_matrix
-from mjx_reorient.objects import ObjectModel
+from mjx_reorient.world.objects import ObjectModel
 
 __all__ = [
     "StablePlacements",
@@ -301,7 +301,7 @@ def settle_scene(obj: ObjectModel, pose, table_height: float = 0.0):
     """A MuJoCo model of ``obj`` as a free body at ``pose`` on a table box (top at table_height)."""
     import mujoco
 
-    from mjx_reorient.objects import add_object_to_spec
+    from mjx_reorient.world.objects import add_object_to_spec
 
     spec = mujoco.MjSpec()
     spec.option.timestep = 0.002
@@ -386,7 +386,7 @@ def measure_stability(
         ``{"fraction", "stable", "total", "seconds", "failures": [(name, row, dt, dr), ...],
         "candidate_seconds": mean time to build one candidate set}``.
     """
-    from mjx_reorient.objects import library_names, load_library_object
+    from mjx_reorient.world.objects import library_names, load_library_object
 
     names = library_names() if names is None else list(names)
     t0 = time.perf_counter()

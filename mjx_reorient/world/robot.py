@@ -44,7 +44,7 @@ __all__ = [
     "robot_collision_geoms",
 ]
 
-PANDA_XML: Path = Path(__file__).resolve().parent.parent / "models" / "panda" / "panda.xml"
+PANDA_XML: Path = Path(__file__).resolve().parents[2] / "models" / "panda" / "panda.xml"
 """Absolute path of the Panda MJCF (repo_root/models/panda/panda.xml)."""
 
 ARM_JOINTS = tuple(f"joint{i}" for i in range(1, 8))

@@ -1,11 +1,11 @@
 """Physics execution of plans in MuJoCo: the paper's "simulator interaction".
 
-:func:`execute_plan` builds the problem's scene (:class:`mjx_reorient.scene.Scene`: robot at
+:func:`execute_plan` builds the problem's scene (:class:`mjx_reorient.world.scene.Scene`: robot at
 ``robot_q``, the object a free body at its start pose, gravity on) and runs ``mj_step`` while
 the arm's position actuators (``actuator1..7``) track the plan's waypoints and the ``fingers``
 actuator closes and opens the gripper. Nothing is welded or teleported: the fingers hold the
 object by friction alone, so a plan that grasps badly, drops the object or drags it through
-clutter fails here even when it passed :func:`mjx_reorient.plan.check_plan`.
+clutter fails here even when it passed :func:`mjx_reorient.motion.plan.check_plan`.
 """
 
 from __future__ import annotations
@@ -19,10 +19,10 @@ from pathlib import Path
 import mujoco
 import numpy as np
 
-from mjx_reorient import robot
 from mjx_reorient.errors import InvalidConfig
-from mjx_reorient.plan import Plan, Step, pose_error
-from mjx_reorient.problem import Problem
+from mjx_reorient.motion.plan import Plan, Step, pose_error
+from mjx_reorient.world import robot
+from mjx_reorient.world.problem import Problem
 
 __all__ = ["ExecConfig", "ExecResult", "execute_plan"]
 
@@ -190,7 +190,7 @@ class _Recorder:
     def __init__(self, model, path: str | Path, config: ExecConfig):
         os.environ.setdefault("MUJOCO_GL", "osmesa")
         os.environ.setdefault("PYOPENGL_PLATFORM", os.environ["MUJOCO_GL"])
-        from mjx_reorient.render import RenderError
+        from mjx_reorient.world.render import RenderError
 
         self.path = Path(path)
         self.path.parent.mkdir(parents=True, exist_ok=True)
@@ -273,7 +273,7 @@ class _Runner:
     """One physics run: the scene, the actuator ids and the contact/drop monitors."""
 
     def __init__(self, problem: Problem, config: ExecConfig, video):
-        from mjx_reorient.scene import Scene
+        from mjx_reorient.world.scene import Scene
 
         self.cfg = config
         self.problem = problem

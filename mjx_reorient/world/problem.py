@@ -6,7 +6,7 @@ metres and radians; poses are ``[x, y, z, qw, qx, qy, qz]`` of the object's own 
 in the world frame, which is the robot base frame (z up). Mesh paths are relative to the problem file.
 
 Defaults: ``table`` = :class:`Table` defaults, ``clutter`` = none, ``robot_q`` = the Panda's home
-configuration :data:`mjx_reorient.robot.HOME_Q`.
+configuration :data:`mjx_reorient.world.robot.HOME_Q`.
 """
 
 from __future__ import annotations
@@ -18,11 +18,11 @@ from pathlib import Path
 
 import numpy as np
 
-from mjx_reorient import objects as objlib
-from mjx_reorient import placements
 from mjx_reorient.errors import InvalidMesh, InvalidPose, InvalidProblem
 from mjx_reorient.geometry import check_pose, pose_to_matrix
 from mjx_reorient.jsonio import read_json
+from mjx_reorient.world import objects as objlib
+from mjx_reorient.world import placements
 
 __all__ = [
     "FORMAT",
@@ -121,7 +121,7 @@ class Problem:
 
     def to_dict(self, relative_to: Path | None = None) -> dict:
         """The JSON-ready dict of this problem, mesh paths made relative to ``relative_to``."""
-        from mjx_reorient.robot import HOME_Q
+        from mjx_reorient.world.robot import HOME_Q
 
         def src(s: dict) -> dict:
             s = dict(s)
@@ -195,7 +195,7 @@ def problem_from_dict(data: dict, base_dir: Path = Path("."), validate: bool = T
     Raises:
         InvalidProblem: (or a subclass) with one line saying what is wrong.
     """
-    from mjx_reorient.robot import HOME_Q, JOINT_LOWER, JOINT_UPPER
+    from mjx_reorient.world.robot import HOME_Q, JOINT_LOWER, JOINT_UPPER
 
     if not isinstance(data, dict):
         raise InvalidProblem("problem: the top level must be a JSON object")
@@ -417,7 +417,7 @@ def sample_problem(
     Deterministic in ``seed``. The start and goal use different stable placements when the object
     has more than one, with random yaw; clutter keeps ``config.clearance`` from everything.
     """
-    from mjx_reorient.robot import HOME_Q
+    from mjx_reorient.world.robot import HOME_Q
 
     rng = np.random.default_rng(seed)
     table = config.table

@@ -2,7 +2,7 @@
 
 ES traverses the whole reorientation candidate set (the goal pose included, i.e. the direct
 sequence) and, for each pose, the grasp pairs ``(g_0, g_I)`` that are collision-free where they
-are used, plans every sequence with real IK and OMPL planning (:mod:`mjx_reorient.sequence`), and
+are used, plans every sequence with real IK and OMPL planning (:mod:`mjx_reorient.motion.sequence`), and
 keeps the one of minimum cost. It records the anytime curve of improvements on the way. Segments
 shared by several sequences are planned once (the sequencer caches them).
 """
@@ -14,14 +14,14 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
-from mjx_reorient import grasps as grasplib
 from mjx_reorient.errors import InvalidConfig
 from mjx_reorient.geometry import pose_to_matrix
-from mjx_reorient.placements import candidate_poses
-from mjx_reorient.plan import Plan
-from mjx_reorient.planning import PlannerConfig
-from mjx_reorient.problem import Problem
-from mjx_reorient.sequence import SequenceConfig, Sequencer
+from mjx_reorient.motion import grasps as grasplib
+from mjx_reorient.motion.plan import Plan
+from mjx_reorient.motion.planning import PlannerConfig
+from mjx_reorient.motion.sequence import SequenceConfig, Sequencer
+from mjx_reorient.world.placements import candidate_poses
+from mjx_reorient.world.problem import Problem
 
 __all__ = ["SolverConfig", "SOLVERS", "solve", "solve_es", "GraspTable"]
 
