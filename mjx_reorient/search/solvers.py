@@ -136,6 +136,9 @@ def solve_es(problem: Problem, config: SolverConfig = SolverConfig()) -> Plan:
     first = None
     n_seq = 0
     reasons: dict[str, int] = {}
+    # Per candidate: best real cost found (None: none feasible) and whether all its pairs were tried.
+    cand_cost: list = [None] * len(cands)
+    cand_done = [False] * len(cands)
     out_of_time = False
     order = [goal_k] + list(range(goal_k))  # the direct sequence first
     for k in order:
@@ -169,6 +172,8 @@ def solve_es(problem: Problem, config: SolverConfig = SolverConfig()) -> Plan:
                         table.width(gi),
                     )
                 n_seq += 1
+                if res.success and (cand_cost[k] is None or res.cost < cand_cost[k]):
+                    cand_cost[k] = float(res.cost)
                 if res.success:
                     if best is None or res.cost < best.cost:
                         best = res
@@ -179,6 +184,7 @@ def solve_es(problem: Problem, config: SolverConfig = SolverConfig()) -> Plan:
                     reasons[res.reason] = reasons.get(res.reason, 0) + 1
             if out_of_time:
                 break
+        cand_done[k] = not out_of_time
     elapsed = time.perf_counter() - t0
     stats = {
         "n_candidates": len(cands),
@@ -190,6 +196,8 @@ def solve_es(problem: Problem, config: SolverConfig = SolverConfig()) -> Plan:
         "n_transits": sq.n_transits,
         "budget_exhausted": out_of_time,
         "failures": reasons,
+        "candidate_costs": cand_cost,
+        "candidate_done": cand_done,
     }
     if best is None:
         why = (
