@@ -339,6 +339,34 @@ def library_names() -> list[str]:
     return sorted(f"{cat}_{i:02d}" for cat, (_, n) in _FAMILIES.items() for i in range(n))
 
 
+HELDOUT_OBJECTS: tuple[str, ...] = (
+    "blob_09",
+    "bottle_09",
+    "box_19",
+    "cone_07",
+    "cylinder_11",
+    "lshape_07",
+    "mug_07",
+    "pill_05",
+    "prism_05",
+    "tshape_05",
+)
+"""Library objects never used in training (one per family, the last of each): the test objects
+of the paper's Table II and of every "unseen objects" figure."""
+
+
+def library_split(split: str = "all") -> list[str]:
+    """Library names of ``split``: ``"all"``, ``"train"`` (all but :data:`HELDOUT_OBJECTS`) or
+    ``"test"`` (:data:`HELDOUT_OBJECTS`)."""
+    if split == "all":
+        return library_names()
+    if split == "train":
+        return [n for n in library_names() if n not in HELDOUT_OBJECTS]
+    if split == "test":
+        return list(HELDOUT_OBJECTS)
+    raise InvalidMesh(f"unknown library split {split!r}; valid: 'all', 'train', 'test'")
+
+
 def _parse_name(name: str) -> tuple[str, int]:
     cat, _, idx = str(name).rpartition("_")
     if cat in _FAMILIES and idx.isdigit() and int(idx) < _FAMILIES[cat][1] and len(idx) == 2:
