@@ -42,7 +42,7 @@ def test_small_run_completes_with_consistent_labels(full):
     train, test = labels.load_labels(out, "train"), labels.load_labels(out, "test")
     assert len(train["cost"]) == 48 and len(test["cost"]) == 16
     assert np.array_equal(np.concatenate([train["index"], test["index"]]), np.arange(64))
-    assert train["x"].shape == (48, 12) and train["x"].dtype == np.float32
+    assert train["x"].shape == (48, 16) and train["x"].dtype == np.float32
     for d in (train, test):
         ok = d["success"]
         assert np.all(d["cost"][~ok] == costs.FAIL_COST)
@@ -124,11 +124,12 @@ def test_encodings():
     sp = np.concatenate([rng.normal(size=(5, 3)), q], axis=1)
     gp = sp[::-1].copy()
     x = labels.encode_poses(sp, gp, "euler")
-    assert x.shape == (5, 12) and labels.input_dim("euler") == 12
+    assert x.shape == (5, 16) and labels.input_dim("euler") == 16
+    assert not x[:, 12:].any()  # no object: carrying 0, extents 0
     back = Rotation.from_euler("xyz", x[:, 3:6]).as_quat(scalar_first=True)
     assert np.allclose(np.abs(np.sum(back * q, axis=1)), 1.0, atol=1e-5)
     x6 = labels.encode_poses(sp, gp, "rot6d")
-    assert x6.shape == (5, 18) and labels.input_dim("rot6d") == 18
+    assert x6.shape == (5, 22) and labels.input_dim("rot6d") == 22
     m = Rotation.from_quat(q, scalar_first=True).as_matrix()
     assert np.allclose(x6[:, 3:6], m[:, :, 0], atol=1e-6) and np.allclose(
         x6[:, 6:9], m[:, :, 1], atol=1e-6

@@ -18,7 +18,8 @@ Layout of ``out_dir``:
 * ``config.json``: the resolved :class:`LabelConfig` and the backend, written first; a later run
   into the same directory must match it (else :class:`~mjx_reorient.errors.InvalidConfig`);
 * ``chunks/chunk_<k>.npz``: samples ``k * chunk_size ...`` (written atomically, tmp + rename);
-* ``train.npz``, ``test.npz``: arrays ``x`` (N, 12 or 18) encoded inputs, ``start_pose`` /
+* ``train.npz``, ``test.npz``: arrays ``x`` (N, 16 or 22) encoded inputs
+  (:mod:`mjx_reorient.batch.encoding`), ``start_pose`` /
   ``goal_pose`` (N, 7) tcp poses ``[x, y, z, qw, qx, qy, qz]``, ``q_start`` / ``q_goal`` (N, 7)
   (NaN where IK failed), ``cost`` (N,), ``success`` (N,), ``path_len`` (N,), ``scene_id`` (N,),
   ``ik_ok`` (N,), ``hard`` (N,), ``index`` (N,) global sample index;
@@ -53,7 +54,9 @@ from scipy.spatial.transform import Rotation
 
 from mjx_reorient.batch import sharding
 from mjx_reorient.batch.batched_planner import BatchedPlanner, BatchedPlannerConfig, resolve_backend
+from mjx_reorient.batch.encoding import ENCODINGS, encode, input_dim
 from mjx_reorient.errors import InvalidConfig
+from mjx_reorient.geometry import pose_to_matrix
 from mjx_reorient.motion import costs
 
 __all__ = [
@@ -66,10 +69,6 @@ __all__ = [
     "generate_labels",
     "load_labels",
 ]
-
-ENCODINGS = ("euler", "rot6d")
-"""Pose encodings: ``"euler"`` xyz + roll-pitch-yaw (the paper's, 6 per pose, 12-D input), or
-``"rot6d"`` xyz + the first two columns of the rotation matrix (9 per pose, 18-D input)."""
 
 FORMAT = "mjx_reorient.labels/1"
 """Format tag written into ``config.json`` and ``metadata.json``."""
@@ -120,7 +119,8 @@ class LabelConfig:
     max_tilt: float = 0.6
     """Largest angle in [rad] between the approach axis and straight down."""
     encoding: str = "euler"
-    """Input encoding, one of :data:`ENCODINGS` (``"euler"`` is the paper's 12-D input)."""
+    """Input encoding, one of :data:`ENCODINGS` (``"euler"``: the paper's pose pair + carrying +
+    extents, 16-D; columns in :mod:`mjx_reorient.batch.encoding`)."""
     ik_seeds: int = 8
     """Random IK restarts after the home configuration (``IKConfig.n_seeds``)."""
     planner: BatchedPlannerConfig = field(default_factory=BatchedPlannerConfig)
@@ -234,38 +234,28 @@ class LabelRun:
 
 
 def encode_poses(
-    start_pose: np.ndarray, goal_pose: np.ndarray, encoding: str = "euler"
+    start_pose: np.ndarray,
+    goal_pose: np.ndarray,
+    encoding: str = "euler",
+    carrying: np.ndarray | None = None,
+    extents: np.ndarray | None = None,
 ) -> np.ndarray:
-    """Network input of pose pairs.
+    """:func:`mjx_reorient.batch.encoding.encode` of (N, 7) ``[x, y, z, qw, qx, qy, qz]`` poses.
 
-    Args:
-        start_pose: (N, 7) ``[x, y, z, qw, qx, qy, qz]`` tcp poses, [m].
-        goal_pose: (N, 7) tcp poses.
-        encoding: ``"euler"`` (xyz + extrinsic roll-pitch-yaw in [rad], 12-D) or ``"rot6d"`` (xyz +
-            the first two rotation-matrix columns, 18-D).
+    ``carrying`` defaults to False and ``extents`` to 0 (no object: the random-pose mode).
 
     Returns:
-        (N, 12) or (N, 18) float32, start first.
+        (N, 16) or (N, 22) float32 (columns in :mod:`mjx_reorient.batch.encoding`).
 
     Raises:
-        InvalidConfig: an unknown encoding.
+        InvalidConfig: an unknown encoding or bad shapes.
     """
-    if encoding not in ENCODINGS:
-        raise InvalidConfig(f"encoding: {encoding!r} not known; valid: {list(ENCODINGS)}")
-    parts = []
-    for pose in (np.asarray(start_pose, float), np.asarray(goal_pose, float)):
-        rot = Rotation.from_quat(pose[:, 3:7], scalar_first=True)
-        if encoding == "euler":
-            r = rot.as_euler("xyz")
-        else:
-            r = rot.as_matrix()[:, :, :2].transpose(0, 2, 1).reshape(-1, 6)
-        parts += [pose[:, :3], r]
-    return np.concatenate(parts, axis=1).astype(np.float32)
-
-
-def input_dim(encoding: str) -> int:
-    """Width of :func:`encode_poses`' output: 12 (``"euler"``) or 18 (``"rot6d"``)."""
-    return {"euler": 12, "rot6d": 18}[encoding]
+    sp = np.asarray(start_pose, float).reshape(-1, 7)
+    gp = np.asarray(goal_pose, float).reshape(-1, 7)
+    n = len(sp)
+    carrying = np.zeros(n, bool) if carrying is None else carrying
+    extents = np.zeros((n, 3)) if extents is None else extents
+    return encode(pose_to_matrix(sp), pose_to_matrix(gp), carrying, extents, encoding)
 
 
 def _down_rotation(rng: np.random.Generator, max_tilt: float) -> Rotation:
