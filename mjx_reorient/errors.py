@@ -16,6 +16,7 @@ __all__ = [
     "InvalidPlan",
     "PlanningFailure",
     "MissingCheckpoint",
+    "InvalidModel",
 ]
 
 
@@ -55,3 +56,7 @@ class PlanningFailure(ReorientError):
 
 class MissingCheckpoint(ReorientError):
     """A checkpoint directory that does not exist or is incomplete."""
+
+
+class InvalidModel(ReorientError):
+    """An exported model that is missing, truncated or does not match what its user expects."""
