@@ -5,6 +5,10 @@ is the number of waypoints after resampling the joint path at a fixed joint-spac
 :data:`RESAMPLE_STEP` (Euclidean norm over the 7 arm joints, in rad), endpoints included.
 A straight 1 rad move therefore has ``path_len = 21`` and cost 2.1. The reported plan metric is
 ``10 * sum(segment costs)`` (the paper's Table II).
+
+A manipulation segment (:mod:`mjx_reorient.motion.sequence`) is a chain of pieces (retreat,
+transit, approach; or lift, transit, set-down, retreat); its cost is :func:`segment_cost`, the
+one function the sequencer and the label pipeline (:mod:`mjx_reorient.batch.labels`) both charge.
 """
 
 from __future__ import annotations
@@ -18,6 +22,8 @@ __all__ = [
     "resample_path",
     "path_len",
     "path_cost",
+    "join_pieces",
+    "segment_cost",
     "plan_metric",
 ]
 
@@ -67,6 +73,24 @@ def path_cost(path: np.ndarray | None, step: float = RESAMPLE_STEP) -> float:
     if path is None:
         return FAIL_COST
     return COST_PER_WAYPOINT * path_len(path, step)
+
+
+def join_pieces(pieces) -> np.ndarray:
+    """One joint path (N, 7) of consecutive pieces, each starting where the previous one ends
+    (the shared endpoint is kept once)."""
+    pieces = [np.asarray(p, dtype=float) for p in pieces]
+    if not pieces:
+        raise ValueError("join_pieces: no pieces")
+    return np.concatenate([pieces[0]] + [p[1:] for p in pieces[1:]])
+
+
+def segment_cost(pieces) -> float:
+    """Cost of a manipulation segment: :func:`path_cost` of its joined pieces (each (N_k, 7)
+    [rad]); :data:`FAIL_COST` if any piece is None (an IK, straight-move or transit failure)."""
+    pieces = list(pieces)
+    if not pieces or any(p is None for p in pieces):
+        return FAIL_COST
+    return path_cost(join_pieces(pieces))
 
 
 def plan_metric(segment_costs) -> float:

@@ -9,8 +9,8 @@ For a reorientation pose ``p_I`` and grasps ``g_0`` (at the start pose ``p_0``) 
 4. ``g_I -> g_I^T``: lift, transit while holding, set-down at ``p_T``, *release*, retreat.
 
 When ``p_I = p_T`` the direct sequence is segments 1 and 2 (with a final retreat). The cost of a
-segment is :func:`mjx_reorient.motion.costs.path_cost` of its whole joint path (transit plus the
-straight pieces); an IK or planning failure costs :data:`~mjx_reorient.motion.costs.FAIL_COST`. The
+segment is :func:`mjx_reorient.motion.costs.segment_cost` of its pieces (transit plus the
+straight pieces; the label pipeline charges the same function); an IK or planning failure costs :data:`~mjx_reorient.motion.costs.FAIL_COST`. The
 plan metric is ``10 * sum(segment costs)`` (the paper's Table II).
 
 :class:`Sequencer` holds one scene's collision checker and caches every segment it has planned by
@@ -29,7 +29,13 @@ import numpy as np
 from mjx_reorient.errors import InvalidConfig
 from mjx_reorient.geometry import invert, pose_to_matrix
 from mjx_reorient.motion.collision import CollisionChecker
-from mjx_reorient.motion.costs import FAIL_COST, path_cost, plan_metric, resample_path
+from mjx_reorient.motion.costs import (
+    FAIL_COST,
+    join_pieces,
+    plan_metric,
+    resample_path,
+    segment_cost,
+)
 from mjx_reorient.motion.ik import IKConfig, solve_ik, tcp_pose
 from mjx_reorient.motion.plan import Step
 from mjx_reorient.motion.planning import PlannerConfig, plan_path
@@ -274,11 +280,11 @@ class Sequencer:
                     seg = _failed("pick", "transit to the pre-grasp failed", t0)
                 else:
                     pieces += [transit, up[::-1]]
-                    path = np.concatenate([pieces[0]] + [p[1:] for p in pieces[1:]])
+                    path = join_pieces(pieces)
                     seg = Segment(
                         "pick",
                         True,
-                        path_cost(path),
+                        segment_cost(pieces),
                         path[-1],
                         [Step.move(path, holding=False)],
                         "",
@@ -335,7 +341,8 @@ class Sequencer:
             if transit is None:
                 seg = _failed("place", "transit while holding failed", t0)
         if seg is None:
-            path = np.concatenate([lift, transit[1:], down_rev[::-1][1:]])
+            pieces = [lift, transit, down_rev[::-1]]
+            path = join_pieces(pieces)
             steps = [Step.move(path, holding=True), Step.release()]
             q_end = path[-1]
             if final_retreat:
@@ -347,11 +354,11 @@ class Sequencer:
                     seg = _failed("place", "retreat after the final release failed", t0)
                 else:
                     steps.append(Step.move(back, holding=False))
-                    path = np.concatenate([path, back[1:]])
+                    pieces.append(back)
                     q_end = back[-1]
             if seg is None:
                 seg = Segment(
-                    "place", True, path_cost(path), q_end, steps, "", time.perf_counter() - t0
+                    "place", True, segment_cost(pieces), q_end, steps, "", time.perf_counter() - t0
                 )
         self.n_segments_planned += 1
         self._cache[key] = seg
