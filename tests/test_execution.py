@@ -22,7 +22,8 @@ from test_plan import (
 
 from mjx_reorient.errors import InvalidConfig
 from mjx_reorient.motion.execution import ExecConfig, ExecResult, execute_plan
-from mjx_reorient.motion.plan import Plan, Step, check_plan
+from mjx_reorient.motion.check import check_plan
+from mjx_reorient.motion.plan import Plan, Step
 
 
 @pytest.fixture(scope="module")
