@@ -37,9 +37,10 @@ from scipy.spatial.transform import Rotation  # noqa: E402
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-from mjx_reorient import robot  # noqa: E402
+from mjx_reorient.batch import agreement as ag  # noqa: E402
 from mjx_reorient.batch import collision_mjx as cm  # noqa: E402
 from mjx_reorient.errors import ReorientError  # noqa: E402
+from mjx_reorient.world import robot  # noqa: E402
 from mjx_reorient.world.problem import sample_problem  # noqa: E402
 from mjx_reorient.world.scene import Scene  # noqa: E402
 
@@ -139,7 +140,7 @@ def _grasp(scene: Scene, seed: int) -> np.ndarray:
 
 
 def _time_c_loop(scene: Scene, Q: np.ndarray) -> dict:
-    m = cm.robot_contact_model(scene)
+    m = ag.robot_contact_model(scene)
     d = mujoco.MjData(m)
     d.qpos[:] = scene.data.qpos
     arm, fing = scene.arm_qpos, scene.finger_qpos
@@ -164,7 +165,7 @@ def _time_c_loop(scene: Scene, Q: np.ndarray) -> dict:
 def _time_mujoco_batch(scene: Scene, Q: np.ndarray, nsim: int, nthread: int) -> dict:
     from mujoco import batch as mjbatch
 
-    m = cm.robot_contact_model(scene)
+    m = ag.robot_contact_model(scene)
     b = mjbatch.Batch(m, nsim, nthread)
     qpos = b.bind("qpos")
     base = scene.data.qpos.copy()
@@ -224,7 +225,7 @@ def run_throughput(
     cfg: BenchConfig, scene: Scene, params: cm.SphereModel, on_gpu: bool
 ) -> list[dict]:
     rng = np.random.default_rng(0)
-    Qc = cm.sample_configs(rng, cfg.c_configs, "low_lines")
+    Qc = ag.sample_configs(rng, cfg.c_configs, "low_lines")
     rows = []
     print("\nthroughput (low_lines configurations; compile = first call)")
     print(f"  {'backend':<44s} {'batch':>9s} {'compile':>11s} {'configs/s':>17s}  peak mem")
@@ -271,8 +272,8 @@ def run_throughput(
         cfg.repeats,
     )
     if not cfg.skip_mjx:
-        contact = cm.make_contact_model(scene)
-        f = jax.jit(jax.vmap(cm.mjx_contact_check, in_axes=(None, 0, None)))
+        contact = ag.make_contact_model(scene)
+        f = jax.jit(jax.vmap(ag.mjx_contact_check, in_axes=(None, 0, None)))
         msizes = cfg.mjx_batch_sizes or (sizes if on_gpu else (1024,))
         rows += _time_jax(
             "MJX kinematics + collision",
@@ -288,14 +289,14 @@ def run_throughput(
 # Agreement
 
 
-def _configs_of_kind(kind: str, n: int, rng, ref: cm.ReferenceChecker, T) -> np.ndarray:
+def _configs_of_kind(kind: str, n: int, rng, ref: ag.ReferenceChecker, T) -> np.ndarray:
     if kind != "boundary":
-        return cm.sample_configs(rng, n, kind)
+        return ag.sample_configs(rng, n, kind)
     out, tries = [], 0
     while sum(len(o) for o in out) < n and tries < 20:
-        qa, qb = cm.sample_configs(rng, n, "low"), cm.sample_configs(rng, n, "low")
+        qa, qb = ag.sample_configs(rng, n, "low"), ag.sample_configs(rng, n, "low")
         out.append(
-            cm.boundary_configs(
+            ag.boundary_configs(
                 lambda q: ref.min_distance(q, attach_T=T), rng, qa, qb, spread=0.003
             )
         )
@@ -314,15 +315,15 @@ def run_agreement(cfg: BenchConfig, scenes, kernels, on_gpu: bool) -> dict:
     checker = cm.BatchChecker(kernels[0], batch)
     mjx_fn = None
     if mjx_per:
-        mjx_fn = jax.jit(jax.vmap(cm.mjx_contact_check, in_axes=(None, 0, None)))
+        mjx_fn = jax.jit(jax.vmap(ag.mjx_contact_check, in_axes=(None, 0, None)))
     rows = []
     print(f"\nagreement with MuJoCo C ({per} configurations per scene, kind and hand state)")
     print(
         f"  {'scene':>5s} {'hand':<8s} {'kind':<10s} {'backend':<22s} {'n':>6s} {'pen':>6s} {'free':>6s} {'missed':>7s} {'false alarms':>13s}"
     )
     for seed, scene, params in zip(cfg.seeds, scenes, kernels, strict=True):
-        ref = cm.ReferenceChecker(scene)
-        contact = cm.make_contact_model(scene) if mjx_fn is not None else None
+        ref = ag.ReferenceChecker(scene)
+        contact = ag.make_contact_model(scene) if mjx_fn is not None else None
         for holding in (False, True):
             T = _grasp(scene, seed) if holding else None
             for kind in KINDS:
@@ -352,9 +353,9 @@ def run_agreement(cfg: BenchConfig, scenes, kernels, on_gpu: bool) -> dict:
                 for name, verdict in results.items():
                     if isinstance(verdict, tuple):
                         verdict, n = verdict
-                        a = cm.agreement(verdict, rd[:n])
+                        a = ag.agreement(verdict, rd[:n])
                     else:
-                        a = cm.agreement(verdict, rd)
+                        a = ag.agreement(verdict, rd)
                     row = {
                         "scene": seed,
                         "holding": holding,

@@ -16,6 +16,7 @@ from hypothesis import given, settings  # noqa: E402
 from hypothesis import strategies as st  # noqa: E402
 from scipy.spatial.transform import Rotation  # noqa: E402
 
+from mjx_reorient.batch import agreement as ag  # noqa: E402
 from mjx_reorient.batch import collision_mjx as cm  # noqa: E402
 from mjx_reorient.errors import InvalidConfig  # noqa: E402
 from mjx_reorient.world.problem import sample_problem  # noqa: E402
@@ -52,7 +53,7 @@ def test_checked_pairs_cover_every_mujoco_contact(scenes):
     pairs = {tuple(p) for p in cm.checked_geom_pairs(m).tolist()}
     rng = np.random.default_rng(0)
     seen = 0
-    for q in cm.sample_configs(rng, 300, "low"):
+    for q in ag.sample_configs(rng, 300, "low"):
         d.qpos[:] = s.data.qpos
         d.qpos[s.arm_qpos] = q
         mujoco.mj_kinematics(m, d)
@@ -159,10 +160,10 @@ def test_segment_distance_matches_a_dense_search():
 def _free_configs(rng):
     return np.concatenate(
         [
-            cm.sample_configs(rng, 256, "uniform"),
-            cm.sample_configs(rng, 256, "lines"),
-            cm.sample_configs(rng, 512, "low"),
-            cm.sample_configs(rng, 512, "low_lines"),
+            ag.sample_configs(rng, 256, "uniform"),
+            ag.sample_configs(rng, 256, "lines"),
+            ag.sample_configs(rng, 512, "low"),
+            ag.sample_configs(rng, 512, "low_lines"),
         ]
     )
 
@@ -171,11 +172,11 @@ def test_kernel_never_misses_a_contact_and_rarely_rejects_free_configs(scenes, k
     """~3.1k configurations in two cluttered scenes, two thirds of them with the hand low."""
     for i, (scene, params) in enumerate(zip(scenes, kernels, strict=True)):
         rng = np.random.default_rng(100 + i)
-        ref = cm.ReferenceChecker(scene)
+        ref = ag.ReferenceChecker(scene)
         Q = _free_configs(rng)
         rd = ref.min_distances(Q)
         checker.params = params
-        a = cm.agreement(checker.check(Q), rd)
+        a = ag.agreement(checker.check(Q), rd)
         print(f"scene {SEEDS[i]}: {a.to_dict()}")
         assert a.n_penetrating > 300 and a.n_free > 1000
         assert a.missed == 0
@@ -185,13 +186,13 @@ def test_kernel_never_misses_a_contact_and_rarely_rejects_free_configs(scenes, k
 
 def test_kernel_never_misses_at_the_contact_boundary(scenes, kernels, checker):
     scene, params = scenes[1], kernels[1]
-    ref = cm.ReferenceChecker(scene)
+    ref = ag.ReferenceChecker(scene)
     rng = np.random.default_rng(7)
-    Qa, Qb = cm.sample_configs(rng, 300, "low"), cm.sample_configs(rng, 300, "low")
-    Q = cm.boundary_configs(ref.min_distance, rng, Qa, Qb, spread=0.003)
+    Qa, Qb = ag.sample_configs(rng, 300, "low"), ag.sample_configs(rng, 300, "low")
+    Q = ag.boundary_configs(ref.min_distance, rng, Qa, Qb, spread=0.003)
     rd = ref.min_distances(Q)
     checker.params = params
-    a = cm.agreement(checker.check(Q), rd)
+    a = ag.agreement(checker.check(Q), rd)
     print("boundary", a.to_dict())
     assert a.n_penetrating > 30 and a.missed == 0
 
@@ -199,29 +200,29 @@ def test_kernel_never_misses_at_the_contact_boundary(scenes, kernels, checker):
 def test_moved_object_matches_mujoco(scenes, kernels, checker):
     scene, params = scenes[0], kernels[0]
     pose = scene.problem.goal_pose
-    ref = cm.ReferenceChecker(scene, object_pose=pose)
+    ref = ag.ReferenceChecker(scene, object_pose=pose)
     checker.params = cm.set_object_pose(params, pose)
     rng = np.random.default_rng(3)
-    Q = cm.sample_configs(rng, 512, "low")
-    a = cm.agreement(checker.check(Q), ref.min_distances(Q))
+    Q = ag.sample_configs(rng, 512, "low")
+    a = ag.agreement(checker.check(Q), ref.min_distances(Q))
     assert a.missed == 0 and a.false_alarm_rate <= 0.01
 
 
 def test_carried_object_matches_mujoco(scenes, kernels, checker):
     scene, params = scenes[0], kernels[0]
-    ref = cm.ReferenceChecker(scene)
+    ref = ag.ReferenceChecker(scene)
     checker.params = params
     T = np.eye(4)
     T[:3, :3] = Rotation.from_euler("xyz", [0.4, -0.3, 1.1]).as_matrix()
     T[2, 3] = 0.01
     rng = np.random.default_rng(5)
     Q = np.concatenate(
-        [cm.sample_configs(rng, 512, "low"), cm.sample_configs(rng, 512, "low_lines")]
+        [ag.sample_configs(rng, 512, "low"), ag.sample_configs(rng, 512, "low_lines")]
     )
     verdicts = {}
     for allow in (False, True):
         verdicts[allow] = checker.check(Q, finger=0.02, attach_T=T, allow_table=allow)
-        a = cm.agreement(
+        a = ag.agreement(
             verdicts[allow], ref.min_distances(Q, finger=0.02, attach_T=T, allow_table=allow)
         )
         print("held, allow_table", allow, a.to_dict())
@@ -253,7 +254,7 @@ def test_chain_kinematics_matches_mujoco():
 def test_mjx_kinematics_option_gives_the_same_distances(scenes, kernels, checker):
     params = kernels[0]
     other = cm.make_sphere_kernel(scenes[0], padding=0.0, kinematics="mjx")
-    Q = cm.sample_configs(np.random.default_rng(2), 256, "low")
+    Q = ag.sample_configs(np.random.default_rng(2), 256, "low")
     checker.params = params
     ours = checker.distances(Q)
     theirs = cm.BatchChecker(other, 256).distances(Q)
@@ -278,9 +279,9 @@ def test_refine_tightens_only_the_nearest_pairs():
 def test_refining_more_pairs_only_tightens_the_bound(scenes, kernels, checker, monkeypatch):
     """The broad phase keeps a lower bound: fewer refined pairs give distances <= more pairs."""
     scene, params = scenes[1], kernels[1]
-    ref = cm.ReferenceChecker(scene)
+    ref = ag.ReferenceChecker(scene)
     rng = np.random.default_rng(11)
-    Q = cm.sample_configs(rng, 256, "low_lines")
+    Q = ag.sample_configs(rng, 256, "low_lines")
     T = np.eye(4)
     T[2, 3] = 0.02
     out = {}
@@ -305,7 +306,7 @@ def test_refining_more_pairs_only_tightens_the_bound(scenes, kernels, checker, m
 def test_batch_checker_pads_and_splits_without_retracing(kernels, checker):
     checker.params = kernels[0]
     rng = np.random.default_rng(0)
-    Q = cm.sample_configs(rng, BATCH + 100, "low")  # one full batch and a padded one
+    Q = ag.sample_configs(rng, BATCH + 100, "low")  # one full batch and a padded one
     full = checker.distances(Q)
     traces = checker.trace_count
     assert full.shape == (len(Q),) and full.dtype == np.float32 and np.all(np.isfinite(full))
@@ -320,7 +321,7 @@ def test_batch_checker_pads_and_splits_without_retracing(kernels, checker):
 
 def test_check_config_jits_under_vmap(kernels, checker):
     f = jax.jit(jax.vmap(cm.check_config, in_axes=(None, 0, None, None)))
-    Q = cm.sample_configs(np.random.default_rng(1), BATCH, "lines")
+    Q = ag.sample_configs(np.random.default_rng(1), BATCH, "lines")
     collides, sd = f(kernels[0], jnp.asarray(Q, jnp.float32), jnp.float32(0.04), None)
     assert collides.shape == (BATCH,) and collides.dtype == jnp.bool_
     checker.params = kernels[0]
@@ -341,7 +342,7 @@ def test_bad_inputs_raise_project_errors(scenes, kernels):
     with pytest.raises(InvalidConfig, match="exceed"):
         cm.make_sphere_kernel(scenes[0], sizes=cm.KernelSizes(n_boxes=1))
     with pytest.raises(InvalidConfig, match="valid kinds"):
-        cm.sample_configs(np.random.default_rng(0), 3, "everywhere")
+        ag.sample_configs(np.random.default_rng(0), 3, "everywhere")
     with pytest.raises(InvalidConfig, match="batch_size"):
         cm.BatchChecker(kernels[0], 0)
     with pytest.raises(InvalidConfig, match="kinematics"):
@@ -356,11 +357,11 @@ def test_bad_inputs_raise_project_errors(scenes, kernels):
 @pytest.mark.slow
 def test_mjx_contact_backend_runs_and_mostly_agrees(scenes):
     scene = scenes[0]
-    contact = cm.make_contact_model(scene)
-    f = jax.jit(jax.vmap(cm.mjx_contact_check, in_axes=(None, 0, None)))
-    Q = cm.sample_configs(np.random.default_rng(2), 256, "low_lines")
+    contact = ag.make_contact_model(scene)
+    f = jax.jit(jax.vmap(ag.mjx_contact_check, in_axes=(None, 0, None)))
+    Q = ag.sample_configs(np.random.default_rng(2), 256, "low_lines")
     collides, dist = f(contact, jnp.asarray(Q, jnp.float32), jnp.float32(0.04))
-    a = cm.agreement(np.asarray(collides), cm.ReferenceChecker(scene).min_distances(Q))
+    a = ag.agreement(np.asarray(collides), ag.ReferenceChecker(scene).min_distances(Q))
     print("mjx contact", a.to_dict())
     assert a.n_penetrating > 20
     assert a.miss_rate <= 0.05 and a.false_alarm_rate <= 0.05

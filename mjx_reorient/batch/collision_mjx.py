@@ -23,29 +23,60 @@ Only the geom pairs MuJoCo C itself checks are tested (contype/conaffinity, ``<e
 weld and parent-child filters; :func:`checked_geom_pairs`), so "free" means the same thing as in
 ``mujoco.mj_collision``. Every distance is a lower bound of the true one, minus ``padding``.
 
-The second backend (:func:`mjx_contact_check`) runs MJX's own ``mjx.collision``; it is here to be
-measured against the kernel, not to plan with. :class:`ReferenceChecker` is the MuJoCo C ground
-truth of the same query (``mj_kinematics`` + ``mj_collision``), used by the tests and benchmarks.
+Many scenes in one call: :func:`stack_kernels` stacks kernels of equal :class:`KernelSizes`
+(``KernelSizes.covering``) along a leading scene axis, and :func:`check_config` takes a scene
+index and an object index per query (vmap them with the configuration), so queries of every
+scene of a run share one batch and one compiled function. The object table is the scenes' own
+objects: object ``k`` is scene ``k``'s object, at rest there or carried by any query.
+
+Host-side geometry lives in :mod:`~mjx_reorient.batch.kernel_geometry`, the distance primitives in
+:mod:`~mjx_reorient.batch.distances`; MJX's own contact backend, the MuJoCo C reference and the
+agreement statistics (tests and benchmarks only) in :mod:`~mjx_reorient.batch.agreement`.
 
 Set ``XLA_FLAGS=--xla_cpu_use_fusion_emitters=false`` before importing jax on a CPU (LEADS.md).
 """
 
 from __future__ import annotations
 
-import copy
 import math
-from collections.abc import Callable, Sequence
-from dataclasses import asdict, dataclass
+from collections.abc import Sequence
+from dataclasses import dataclass
 
 import jax
 import jax.numpy as jnp
 import mujoco
 import numpy as np
-import trimesh
 from flax import struct
 from mujoco import mjx
-from scipy.spatial import ConvexHull
 
+from mjx_reorient.batch.distances import (
+    NEAR_BOX_PAIRS,
+    NEAR_SPHERE_PAIRS,
+    _masked_min,
+    _move_planes,
+    _move_points,
+    _refine,
+    _sat_box_box,
+    _sat_box_poly,
+    _sat_poly_poly,
+    _sdf_box,
+    _sdf_planes_at,
+    _segment_distance,
+)
+from mjx_reorient.batch.kernel_geometry import (
+    FAR,
+    ChainModel,
+    _geom_frame,
+    _geom_local,
+    _mesh_vertices,
+    _pad_polytopes,
+    bounding_boxes,
+    capsule_spheres,
+    chain_kinematics,
+    checked_geom_pairs,
+    make_chain_model,
+    polytope_planes,
+)
 from mjx_reorient.errors import InvalidConfig
 from mjx_reorient.geometry import check_pose, pose_to_matrix
 from mjx_reorient.world import robot
@@ -56,345 +87,26 @@ __all__ = [
     "SphereModel",
     "KernelSizes",
     "DEFAULT_SIZES",
-    "ContactModel",
+    "SCENE_FIELDS",
+    "OBJECT_FIELDS",
+    "make_sphere_kernel",
+    "stack_kernels",
+    "n_scenes",
+    "set_object_pose",
+    "check_config",
+    "BatchChecker",
+    # re-exported from kernel_geometry (the kernel's host-side pieces)
     "checked_geom_pairs",
     "capsule_spheres",
     "polytope_planes",
-    "make_sphere_kernel",
-    "set_object_pose",
+    "bounding_boxes",
     "ChainModel",
     "make_chain_model",
     "chain_kinematics",
-    "check_config",
-    "BatchChecker",
-    "robot_contact_model",
-    "make_contact_model",
-    "mjx_contact_check",
-    "ReferenceChecker",
-    "Agreement",
-    "agreement",
-    "sample_configs",
-    "boundary_configs",
-    "CONFIG_KINDS",
 ]
-
-FAR = 1.0e3
-"""Distance in [m] reported for pairs that are not checked (and for an empty scene)."""
 
 HAND_BODIES = ("hand", "left_finger", "right_finger")
 """Bodies that hold a carried object: never tested against it."""
-
-
-# ---------------------------------------------------------------------------------------------
-# Host-side geometry
-
-
-def checked_geom_pairs(model: mujoco.MjModel) -> np.ndarray:
-    """The geom pairs MuJoCo C's ``mj_collision`` tests, as ``(P, 2)`` ids with ``g1 < g2``.
-
-    A pair is tested when its contype/conaffinity bits match, the geoms sit on different weld
-    bodies, the bodies are not parent and child (unless ``mjDSBL_FILTERPARENT``; a body welded
-    to the world is never filtered as a parent), and the body pair is not ``<exclude>``-ed;
-    explicit ``<pair>`` elements are added. Broad-phase culling by bounding volumes is ignored.
-    """
-    g1, g2 = np.triu_indices(model.ngeom, 1)
-    ct, ca = model.geom_contype, model.geom_conaffinity
-    compat = ((ct[g1] & ca[g2]) | (ct[g2] & ca[g1])) != 0
-    b1, b2 = model.geom_bodyid[g1], model.geom_bodyid[g2]
-    weld = model.body_weldid
-    w1, w2 = weld[b1], weld[b2]
-    p1, p2 = weld[model.body_parentid[w1]], weld[model.body_parentid[w2]]
-    filter_parent = not (model.opt.disableflags & mujoco.mjtDisableBit.mjDSBL_FILTERPARENT)
-    parent = filter_parent & (w1 != 0) & (w2 != 0) & ((w1 == p2) | (w2 == p1))
-    lo, hi = np.minimum(b1, b2), np.maximum(b1, b2)
-    excluded = np.isin((lo.astype(np.int64) << 16) + hi, np.asarray(model.exclude_signature))
-    keep = compat & (w1 != w2) & ~parent & ~excluded
-    pairs = np.stack([g1[keep], g2[keep]], axis=1)
-    if model.npair:
-        extra = np.sort(np.stack([model.pair_geom1, model.pair_geom2], axis=1), axis=1)
-        pairs = np.unique(np.concatenate([pairs, extra]), axis=0)
-    return pairs.astype(np.int64)
-
-
-def capsule_spheres(
-    radius: float, half_length: float, tolerance: float
-) -> tuple[np.ndarray, float]:
-    """Spheres on a capsule's axis whose union covers it, at most ``tolerance`` [m] larger.
-
-    Args:
-        radius: capsule radius [m].
-        half_length: half length of the axis segment [m] (0 for a sphere).
-        tolerance: largest excess radius [m] over the capsule, > 0.
-
-    Returns:
-        ``(z, r)``: centres along the local z axis, shape (n,), [m]; and their common radius [m].
-        Neighbouring spheres of radius ``r = sqrt(radius^2 + (step/2)^2)`` meet on a circle of
-        the capsule's radius, so the union covers the cylinder; the end spheres cover the caps.
-    """
-    if half_length <= 0:
-        return np.zeros(1), float(radius)
-    step = 2.0 * math.sqrt((radius + tolerance) ** 2 - radius**2)
-    n = int(math.ceil(2.0 * half_length / step)) + 1
-    z = np.linspace(-half_length, half_length, n)
-    step = 2.0 * half_length / (n - 1)
-    return z, float(math.sqrt(radius**2 + (step / 2.0) ** 2))
-
-
-def _slerp(a: np.ndarray, b: np.ndarray, t: np.ndarray) -> np.ndarray:
-    angle = math.acos(float(np.clip(a @ b, -1.0, 1.0)))
-    s = math.sin(angle)
-    return (np.sin((1 - t) * angle)[:, None] * a + np.sin(t * angle)[:, None] * b) / s
-
-
-def polytope_planes(points: np.ndarray, max_angle: float = math.radians(20.0)) -> np.ndarray:
-    """Supporting half-spaces ``n . x <= h`` of the convex hull of ``points``.
-
-    The face planes, plus planes whose unit normals interpolate across every edge whose faces
-    meet at more than ``max_angle`` [rad], plus one per vertex along the mean of its faces'
-    normals; every plane touches the hull (``h = max_v n . v``). ``max(n . x - h)`` over them
-    is the exact signed distance inside the hull and a lower bound outside; near an interpolated
-    edge it is at least ``cos(max_angle / 2)`` times the true distance.
-
-    Args:
-        points: (V, 3) points [m]; at least 4, not coplanar.
-        max_angle: largest angle [rad] between neighbouring interpolated normals.
-
-    Returns:
-        (P, 4) rows ``[nx, ny, nz, h]``, unit normals, [m].
-
-    Raises:
-        InvalidConfig: if the points span no volume.
-    """
-    pts = np.asarray(points, dtype=float)
-    try:
-        hull = ConvexHull(pts)
-    except Exception as e:  # noqa: BLE001 - qhull raises its own error types
-        raise InvalidConfig(f"convex piece with {len(pts)} points spans no volume ({e})") from None
-    normals = hull.equations[:, :3]
-    dirs = [normals]
-    for i, nbrs in enumerate(hull.neighbors):
-        for j in nbrs:
-            if j <= i:
-                continue
-            angle = math.acos(float(np.clip(normals[i] @ normals[j], -1.0, 1.0)))
-            if angle > max_angle:
-                k = int(math.ceil(angle / max_angle))
-                dirs.append(_slerp(normals[i], normals[j], np.arange(1, k) / k))
-    vert_dirs = np.zeros((len(pts), 3))
-    for tri, n in zip(hull.simplices, normals, strict=True):
-        vert_dirs[tri] += n
-    used = np.unique(hull.simplices)
-    dirs.append(vert_dirs[used])
-    d = np.concatenate(dirs)
-    d = d / np.linalg.norm(d, axis=1, keepdims=True)
-    d = np.unique(np.round(d, 9), axis=0)
-    d = d / np.linalg.norm(d, axis=1, keepdims=True)
-    h = (d @ pts[hull.vertices].T).max(axis=1)
-    return np.concatenate([d, h[:, None]], axis=1)
-
-
-def _geom_frame(
-    model: mujoco.MjModel, data: mujoco.MjData, g: int
-) -> tuple[np.ndarray, np.ndarray]:
-    return data.geom_xpos[g].copy(), data.geom_xmat[g].reshape(3, 3).copy()
-
-
-def _geom_local(model: mujoco.MjModel, g: int) -> tuple[np.ndarray, np.ndarray]:
-    rot = np.zeros(9)
-    mujoco.mju_quat2Mat(rot, model.geom_quat[g])
-    return model.geom_pos[g].copy(), rot.reshape(3, 3)
-
-
-def _mesh_vertices(model: mujoco.MjModel, g: int) -> np.ndarray:
-    """Vertices (V, 3) of mesh geom ``g`` in the geom's frame [m]."""
-    mid = model.geom_dataid[g]
-    adr, num = model.mesh_vertadr[mid], model.mesh_vertnum[mid]
-    return np.asarray(model.mesh_vert[adr : adr + num], dtype=float)
-
-
-def _pad_polytopes(
-    planes: list[np.ndarray],
-    verts: list[np.ndarray],
-    n: int | None,
-    pmax: int | None,
-    vmax: int | None,
-    what: str,
-) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Stack polytopes into (N, Pmax, 4) planes, (N, Vmax, 3) vertices and an (N,) validity mask.
-
-    Missing planes are ``[0, 0, 0, FAR]`` (value ``-FAR``, never the max); missing vertices repeat
-    the first vertex (never change a min or max); missing polytopes are tiny and far away.
-    """
-    valid = [True] * len(planes)
-    n_need = len(planes)
-    n = max(n_need, 1) if n is None else n
-    if n_need > n:
-        raise InvalidConfig(f"{what}: {n_need} convex pieces exceed the padded size {n}")
-    while len(planes) < n:
-        p, v = _far_polytope()
-        planes, verts, valid = planes + [p], verts + [v], valid + [False]
-    p_need, v_need = max(len(p) for p in planes), max(len(v) for v in verts)
-    pmax = p_need if pmax is None else pmax
-    vmax = v_need if vmax is None else vmax
-    if p_need > pmax or v_need > vmax:
-        raise InvalidConfig(
-            f"{what}: a piece with {p_need} planes / {v_need} vertices exceeds the padded size "
-            f"{pmax} / {vmax}"
-        )
-    P = np.zeros((n, pmax, 4))
-    P[:, :, 3] = FAR
-    V = np.zeros((n, vmax, 3))
-    for i, (p, v) in enumerate(zip(planes, verts, strict=True)):
-        P[i, : len(p)] = p
-        V[i] = v[0]
-        V[i, : len(v)] = v
-    return P, V, np.asarray(valid)
-
-
-def bounding_boxes(verts: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Oriented boxes bounding polytopes (N, V, 3): centres (N, 3), axes (N, 3, 3), halves (N, 3).
-
-    Tight boxes (trimesh's minimum-volume oriented bounds) grown by 0.1 mm, so that the box's
-    signed distance is a lower bound of the polytope's.
-    """
-    pos, rot, half = [], [], []
-    for v in np.asarray(verts, dtype=float):
-        v = np.unique(v, axis=0)
-        try:
-            to_box, extents = trimesh.bounds.oriented_bounds(v)
-            T = np.linalg.inv(to_box)
-            R, c, h = T[:3, :3], T[:3, 3], np.asarray(extents) / 2.0
-        except Exception:  # noqa: BLE001 - degenerate stand-ins: an axis-aligned box
-            lo, hi = v.min(axis=0), v.max(axis=0)
-            R, c, h = np.eye(3), (lo + hi) / 2.0, (hi - lo) / 2.0
-        # Guard against round-off: grow the box until every vertex is inside.
-        local = (v - c) @ R
-        h = np.maximum(h, np.abs(local).max(axis=0)) + 1e-4
-        pos.append(c)
-        rot.append(R)
-        half.append(h)
-    return np.array(pos), np.array(rot), np.array(half)
-
-
-def _far_polytope() -> tuple[np.ndarray, np.ndarray]:
-    """A tiny tetrahedron far away: stands in for an empty list (its pairs are masked off)."""
-    v = np.array([[0, 0, 0], [1e-3, 0, 0], [0, 1e-3, 0], [0, 0, 1e-3]]) + 10 * FAR
-    return polytope_planes(v), v
-
-
-# ---------------------------------------------------------------------------------------------
-# Kinematics of a serial robot model, written out (the kernel's default; mjx.kinematics optional)
-
-
-def _quat_mat(q: np.ndarray) -> np.ndarray:
-    m = np.zeros(9)
-    mujoco.mju_quat2Mat(m, np.asarray(q, dtype=float))
-    return m.reshape(3, 3)
-
-
-@struct.dataclass
-class ChainModel:
-    """Forward kinematics of a model whose joints are hinges and slides (jittable, no MJX).
-
-    The same frames as ``mj_kinematics`` (body = parent * body offset * joint motion), unrolled
-    over the bodies, so XLA fuses the whole chain into a few kernels; :func:`chain_kinematics`.
-    """
-
-    parent: tuple[int, ...] = struct.field(pytree_node=False)
-    """Parent body of each body (body 0 is the world)."""
-    joint: tuple[tuple[int, int, int], ...] = struct.field(pytree_node=False)
-    """Per body: (joint type or -1, qpos address, joint id) of its single joint."""
-    body_pos: jax.Array = None
-    """(nbody, 3) body offsets in the parent frame [m]."""
-    body_rot: jax.Array = None
-    """(nbody, 3, 3) body rotations in the parent frame."""
-    jnt_axis: jax.Array = None
-    """(njnt, 3) joint axes in the body frame."""
-    jnt_pos: jax.Array = None
-    """(njnt, 3) joint anchors in the body frame [m]."""
-    site_body: jax.Array = None
-    """(nsite,) int body of each site."""
-    site_pos: jax.Array = None
-    """(nsite, 3) site offsets [m]."""
-    site_rot: jax.Array = None
-    """(nsite, 3, 3) site rotations."""
-
-
-def make_chain_model(model: mujoco.MjModel) -> ChainModel:
-    """:class:`ChainModel` of ``model``.
-
-    Raises:
-        InvalidConfig: if a body has more than one joint or a joint is not a hinge or slide.
-    """
-    joint = []
-    for b in range(model.nbody):
-        n, adr = int(model.body_jntnum[b]), int(model.body_jntadr[b])
-        if n > 1:
-            raise InvalidConfig(f"body {model.body(b).name!r} has {n} joints; chains need <= 1")
-        if n == 0:
-            joint.append((-1, 0, 0))
-            continue
-        t = int(model.jnt_type[adr])
-        if t not in (int(mujoco.mjtJoint.mjJNT_HINGE), int(mujoco.mjtJoint.mjJNT_SLIDE)):
-            raise InvalidConfig(f"joint {model.joint(adr).name!r} is not a hinge or slide")
-        joint.append((t, int(model.jnt_qposadr[adr]), adr))
-    f32 = jnp.float32
-    return ChainModel(
-        parent=tuple(int(p) for p in model.body_parentid),
-        joint=tuple(joint),
-        body_pos=jnp.asarray(model.body_pos, f32),
-        body_rot=jnp.asarray(np.array([_quat_mat(q) for q in model.body_quat]), f32),
-        jnt_axis=jnp.asarray(model.jnt_axis, f32),
-        jnt_pos=jnp.asarray(model.jnt_pos, f32),
-        site_body=jnp.asarray(model.site_bodyid, jnp.int32),
-        site_pos=jnp.asarray(model.site_pos, f32),
-        site_rot=jnp.asarray(np.array([_quat_mat(q) for q in model.site_quat]), f32),
-    )
-
-
-def _axis_angle(axis: jax.Array, angle: jax.Array) -> jax.Array:
-    """Rotation matrix (3, 3) about unit ``axis`` (3,) by ``angle`` [rad] (Rodrigues)."""
-    x, y, z = axis[0], axis[1], axis[2]
-    c, s = jnp.cos(angle), jnp.sin(angle)
-    C = 1.0 - c
-    return jnp.array(
-        [
-            [c + x * x * C, x * y * C - z * s, x * z * C + y * s],
-            [y * x * C + z * s, c + y * y * C, y * z * C - x * s],
-            [z * x * C - y * s, z * y * C + x * s, c + z * z * C],
-        ]
-    )
-
-
-def chain_kinematics(
-    chain: ChainModel, qpos: jax.Array
-) -> tuple[jax.Array, jax.Array, jax.Array, jax.Array]:
-    """Body and site frames for ``qpos`` (nq,) (pure; jit and vmap it from outside).
-
-    Returns:
-        ``(xpos (nbody, 3), xmat (nbody, 3, 3), site_xpos (nsite, 3), site_xmat (nsite, 3, 3))``.
-    """
-    hinge = int(mujoco.mjtJoint.mjJNT_HINGE)
-    pos = [jnp.zeros(3, qpos.dtype)]
-    rot = [jnp.eye(3, dtype=qpos.dtype)]
-    for b in range(1, len(chain.parent)):
-        pp, pr = pos[chain.parent[b]], rot[chain.parent[b]]
-        p = pp + pr @ chain.body_pos[b]
-        r = pr @ chain.body_rot[b]
-        t, adr, j = chain.joint[b]
-        if t == hinge:
-            anchor = p + r @ chain.jnt_pos[j]
-            r = r @ _axis_angle(chain.jnt_axis[j], qpos[adr])
-            p = anchor - r @ chain.jnt_pos[j]
-        elif t >= 0:  # slide
-            p = p + r @ (chain.jnt_axis[j] * qpos[adr])
-        pos.append(p)
-        rot.append(r)
-    xpos, xmat = jnp.stack(pos), jnp.stack(rot)
-    sb = chain.site_body
-    site_xpos = xpos[sb] + jnp.einsum("sij,sj->si", xmat[sb], chain.site_pos)
-    site_xmat = jnp.einsum("sij,sjk->sik", xmat[sb], chain.site_rot)
-    return xpos, xmat, site_xpos, site_xmat
 
 
 # ---------------------------------------------------------------------------------------------
@@ -871,172 +583,84 @@ def set_object_pose(params: SphereModel, pose) -> SphereModel:
 # ---------------------------------------------------------------------------------------------
 # Distance primitives (one query; shapes broadcast). All return lower bounds of the distance [m].
 
-
-def _dot(a: jax.Array, b: jax.Array) -> jax.Array:
-    """Dot product over the last axis of size 3, written out so XLA fuses it into reductions."""
-    return a[..., 0] * b[..., 0] + a[..., 1] * b[..., 1] + a[..., 2] * b[..., 2]
-
-
-def _sdf_box(p: jax.Array, pos: jax.Array, rot: jax.Array, half: jax.Array) -> jax.Array:
-    """Exact signed distance of points ``p`` (..., 3) to boxes (..., 3), (..., 3, 3), (..., 3)."""
-    rel = p - pos
-    local = jnp.stack([_dot(rel, rot[..., :, i]) for i in range(3)], axis=-1)
-    q = jnp.abs(local) - half
-    outside = jnp.sqrt(jnp.sum(jnp.maximum(q, 0.0) ** 2, axis=-1) + 1e-20)
-    outside = jnp.where(jnp.all(q <= 0.0, axis=-1), 0.0, outside)
-    inside = jnp.minimum(jnp.max(q, axis=-1), 0.0)
-    return outside + inside
-
-
-PLANE_CHUNK = 16
-"""Planes evaluated per step of :func:`_sdf_planes_at`'s scan."""
-
-
-def _sdf_planes_at(p: jax.Array, planes: jax.Array, idx: jax.Array) -> jax.Array:
-    """Lower bound of the signed distance of points ``p`` (N, 3) to polytopes ``planes[idx]``
-    (planes (O, P, 4) ``[n, h]``, idx (N,) int): ``max(n . p - h)`` over each one's planes.
-
-    A scan over chunks of :data:`PLANE_CHUNK` planes keeps the running max and gathers one
-    chunk per step: no (N, P, 4) copy, and it compiles in seconds, where one fused reduction
-    over all planes of a larger version of this term compiled for minutes on an H100 (XLA's
-    reduction emitter).
-    """
-    n_planes = planes.shape[-2]
-    n = -(-n_planes // PLANE_CHUNK)
-    extra = n * PLANE_CHUNK - n_planes
-    if extra:
-        filler = jnp.broadcast_to(
-            jnp.array([0.0, 0.0, 0.0, FAR], planes.dtype), planes.shape[:-2] + (extra, 4)
-        )
-        planes = jnp.concatenate([planes, filler], axis=-2)
-    chunks = jnp.moveaxis(planes.reshape(planes.shape[0], n, PLANE_CHUNK, 4), 1, 0)
-    pb = p[:, None, :]
-
-    def step(acc, pl):
-        pl = pl[idx]  # (N, PLANE_CHUNK, 4)
-        return jnp.maximum(acc, jnp.max(_dot(pb, pl[..., :3]) - pl[..., 3], axis=-1)), None
-
-    acc, _ = jax.lax.scan(step, jnp.full(p.shape[:-1], -FAR, p.dtype), chunks)
-    return acc
-
-
-NEAR_SPHERE_PAIRS = 16
-"""Sphere-polytope pairs per configuration (and per term) refined with the polytope's planes."""
-NEAR_BOX_PAIRS = 4
-"""Box-polytope pairs per configuration (and per term) refined with the polytope's planes."""
-
-
-def _refine(lb: jax.Array, k: int, exact: Callable[[jax.Array], jax.Array]) -> jax.Array:
-    """Smallest distance over pairs whose lower bounds ``lb`` (any shape) are cheap but loose.
-
-    The ``k`` pairs with the smallest bounds get the tighter bound ``exact(flat_indices)`` (k,);
-    every other pair keeps its cheap one, so the result (the min over all) is still a lower
-    bound of the true smallest distance: a configuration with more than ``k`` close pairs may be
-    called colliding too eagerly, never free wrongly. Masked pairs carry ``FAR``.
-    """
-    flat = lb.reshape(-1)
-    n = flat.shape[0]
-    head = min(k, n)
-    neg, idx = jax.lax.top_k(-flat, min(k + 1, n))
-    best = jnp.maximum(exact(idx[:head]), -neg[:head])
-    rest = -neg[head] if n > k else jnp.asarray(FAR, flat.dtype)
-    return jnp.minimum(jnp.min(best), rest)
-
-
-def _box_radius(axes: jax.Array, rot: jax.Array, half: jax.Array) -> jax.Array:
-    """Half width of boxes (rot (..., 3, 3), half (..., 3)) along unit ``axes`` (..., A, 3)."""
-    return sum(half[..., None, i] * jnp.abs(_dot(axes, rot[..., None, :, i])) for i in range(3))
-
-
-def _sat_box_box(pa, ra, ha, pb, rb, hb) -> jax.Array:
-    """Largest separation of two boxes over the 15 axes of the separating-axis test.
-
-    Exact for overlap (negative: the smallest penetration depth), a lower bound of the distance.
-    """
-    ra, rb = jnp.broadcast_arrays(ra, rb)
-    axes = [ra[..., :, i] for i in range(3)] + [rb[..., :, j] for j in range(3)]
-    axes += [jnp.cross(ra[..., :, i], rb[..., :, j]) for i in range(3) for j in range(3)]
-    ax = jnp.stack(axes, axis=-2)  # (..., 15, 3)
-    norm = jnp.sqrt(_dot(ax, ax))
-    ok = norm > 1e-6
-    ax = ax / jnp.where(ok, norm, 1.0)[..., None]
-    gap = (
-        jnp.abs(_dot(ax, (pb - pa)[..., None, :]))
-        - _box_radius(ax, ra, ha)
-        - _box_radius(ax, rb, hb)
-    )
-    return jnp.max(jnp.where(ok, gap, -FAR), axis=-1)
-
-
-def _sat_box_poly(pos, rot, half, planes, verts) -> jax.Array:
-    """Separation lower bound of boxes vs polytopes (planes (..., P, 4), verts (..., V, 3)).
-
-    Axes: the polytope's plane normals and the box's three axes (no edge-edge axes).
-    """
-    n = planes[..., :3]
-    gap_p = _dot(n, pos[..., None, :]) - _box_radius(n, rot, half) - planes[..., 3]
-    gap_p = jnp.max(gap_p, axis=-1)
-    gaps = [gap_p]
-    for i in range(3):
-        a = rot[..., :, i]
-        proj = _dot(verts, a[..., None, :])  # (..., V)
-        c = _dot(pos, a)
-        gaps.append(
-            jnp.maximum(
-                jnp.min(proj, -1) - (c + half[..., i]), (c - half[..., i]) - jnp.max(proj, -1)
-            )
-        )
-    return jnp.max(jnp.stack(gaps, axis=-1), axis=-1)
-
-
-def _sat_poly_poly(pa, va, pb, vb) -> jax.Array:
-    """Separation lower bound of two polytopes over both sets of plane normals."""
-    gap_a = jnp.min(_dot(vb[..., None, :, :], pa[..., :, None, :3]), -1)
-    gap_a = jnp.max(gap_a - pa[..., 3], axis=-1)
-    gap_b = jnp.min(_dot(va[..., None, :, :], pb[..., :, None, :3]), -1)
-    gap_b = jnp.max(gap_b - pb[..., 3], axis=-1)
-    return jnp.maximum(gap_a, gap_b)
-
-
-def _segment_distance(p1, q1, p2, q2) -> jax.Array:
-    """Exact distance between segments ``p1 q1`` and ``p2 q2`` (..., 3) [m].
-
-    Minimizes over the clamped segment parameters in closed form (the classic two-step clamp:
-    the lines' closest parameters, clamped, then the other parameter re-solved and clamped).
-    """
-    d1, d2, w = q1 - p1, q2 - p2, p1 - p2
-    a, e = _dot(d1, d1), _dot(d2, d2)
-    b, c, f = _dot(d1, d2), _dot(d1, w), _dot(d2, w)
-    a_s, e_s = jnp.maximum(a, 1e-12), jnp.maximum(e, 1e-12)
-    denom = a * e - b * b
-    s = jnp.where(
-        denom > 1e-12 * a_s * e_s,
-        jnp.clip((b * f - c * e) / jnp.maximum(denom, 1e-30), 0.0, 1.0),
-        0.0,
-    )
-    t = (b * s + f) / e_s
-    t_c = jnp.clip(t, 0.0, 1.0)
-    s = jnp.where(t != t_c, jnp.clip((b * t_c - c) / a_s, 0.0, 1.0), s)
-    diff = (p1 + d1 * s[..., None]) - (p2 + d2 * t_c[..., None])
-    return jnp.sqrt(_dot(diff, diff) + 1e-20)
-
-
-def _move_planes(planes: jax.Array, T: jax.Array) -> jax.Array:
-    """Planes (..., P, 4) given in a frame moved by the rigid transform T (4, 4) to the world."""
-    n = jnp.einsum("ij,...pj->...pi", T[:3, :3], planes[..., :3])
-    return jnp.concatenate([n, (planes[..., 3] + _dot(n, T[:3, 3]))[..., None]], axis=-1)
-
-
-def _move_points(p: jax.Array, T: jax.Array) -> jax.Array:
-    return jnp.einsum("ij,...j->...i", T[:3, :3], p) + T[:3, 3]
-
-
-def _masked_min(values: jax.Array, mask: jax.Array) -> jax.Array:
-    return jnp.min(jnp.where(mask, values, FAR))
-
-
 # ---------------------------------------------------------------------------------------------
 # The kernel
+
+
+SCENE_FIELDS = (
+    "obs_box_pos",
+    "obs_box_rot",
+    "obs_box_half",
+    "obs_box_is_table",
+    "obs_planes",
+    "obs_verts",
+    "obs_obb_pos",
+    "obs_obb_rot",
+    "obs_obb_half",
+    "object_T",
+    "m_sph_box",
+    "m_sph_poly",
+    "m_box_box",
+    "m_box_poly",
+    "m_sph_obj",
+    "m_box_obj",
+    "m_sph_held",
+    "m_box_held",
+    "m_held_box",
+    "m_held_poly",
+)
+"""Fields of a :class:`SphereModel` that belong to a scene (obstacles, masks, the object's rest
+pose): a stack (:func:`stack_kernels`) has a leading scene axis on them, indexed by ``scene``."""
+OBJECT_FIELDS = (
+    "obj_planes",
+    "obj_verts",
+    "obj_valid",
+    "obj_obb_pos",
+    "obj_obb_rot",
+    "obj_obb_half",
+)
+"""Fields of the object's geometry: a stack has a leading axis on them, indexed by ``obj``."""
+_BIG = ("obs_planes", "obs_verts", "obj_planes", "obj_verts")
+
+
+def stack_kernels(kernels: Sequence[SphereModel]) -> SphereModel:
+    """Stack kernels of several scenes into one :class:`SphereModel` with a leading scene axis.
+
+    The robot fields come from the first kernel; :data:`SCENE_FIELDS` and :data:`OBJECT_FIELDS`
+    get a leading axis of ``len(kernels)``. Pass the stack to :func:`check_config` with a scene
+    index (and an object index) per query.
+
+    Raises:
+        InvalidConfig: no kernels, different array sizes (build them with one
+            :class:`KernelSizes`, e.g. ``KernelSizes.covering``), or different robots or paddings.
+    """
+    kernels = list(kernels)
+    if not kernels:
+        raise InvalidConfig("stack_kernels: no kernels given")
+    k0 = kernels[0]
+    stacked = set(SCENE_FIELDS) | set(OBJECT_FIELDS)
+    for i, k in enumerate(kernels[1:], 1):
+        if k.kinematics != k0.kinematics:
+            raise InvalidConfig(f"stack_kernels: kernel {i} uses other kinematics")
+        for name in k0.__dataclass_fields__:
+            a, b = getattr(k0, name), getattr(k, name)
+            if name in stacked:
+                if np.shape(a) != np.shape(b):
+                    raise InvalidConfig(
+                        f"stack_kernels: kernel {i} has {name} of shape {np.shape(b)}, kernel 0 "
+                        f"{np.shape(a)}; build all with one KernelSizes (KernelSizes.covering)"
+                    )
+            elif name in ("padding", "self_padding", "sph_radius", "box_half", "sph_local"):
+                if not np.array_equal(np.asarray(a), np.asarray(b)):
+                    raise InvalidConfig(
+                        f"stack_kernels: kernel {i} differs from kernel 0 in {name}"
+                    )
+    return k0.replace(**{f: jnp.stack([getattr(k, f) for k in kernels]) for f in sorted(stacked)})
+
+
+def n_scenes(params: SphereModel) -> int | None:
+    """Scenes in a stack (:func:`stack_kernels`), or None for a single scene's kernel."""
+    return int(params.object_T.shape[0]) if params.object_T.ndim == 3 else None
 
 
 def check_config(
@@ -1045,17 +669,24 @@ def check_config(
     finger: jax.Array | float = robot.FINGER_MAX,
     attach_T: jax.Array | None = None,
     allow_table: jax.Array | bool = False,
+    scene: jax.Array | int | None = None,
+    obj: jax.Array | int | None = None,
 ) -> tuple[jax.Array, jax.Array]:
     """Collision test of one arm configuration (pure; jit and vmap it from outside).
 
     Args:
-        params: the kernel's arrays (:func:`make_sphere_kernel`).
+        params: the kernel's arrays (:func:`make_sphere_kernel`), or a stack of several scenes'
+            kernels (:func:`stack_kernels`) together with ``scene``.
         q: (7,) arm joint angles [rad].
         finger: opening of each finger [m] (both finger joints), in [0, 0.04].
-        attach_T: None (hand empty, the object rests at ``params.object_T``), or (4, 4) pose of the
-            carried object in the tcp frame: the object then moves with the tcp and is tested
-            against the table, clutter and the arm links (not the hand or fingers).
+        attach_T: None (hand empty, the object rests at the scene's ``object_T``), or (4, 4) pose
+            of the carried object in the tcp frame: the object then moves with the tcp and is
+            tested against the table, clutter and the arm links (not the hand or fingers); the
+            scene's own resting object is then not there (it is the one carried).
         allow_table: with a carried object, skip object-table tests (lifting, setting down).
+        scene: () int index into a stack's scenes (None: ``params`` is one scene's kernel).
+        obj: () int index of the object's geometry in a stack (default ``scene``: the scene's own
+            object); the object rests at scene ``scene``'s ``object_T`` or is carried.
 
     Returns:
         ``(collides, signed_distance)``: bool and float32 scalars; ``signed_distance`` [m] is a
@@ -1064,7 +695,28 @@ def check_config(
         at :data:`FAR`;
         ``collides = signed_distance < 0``.
     """
-    p = params
+    if scene is None:
+        stack = params.replace(
+            **{f: getattr(params, f)[None] for f in SCENE_FIELDS + OBJECT_FIELDS}
+        )
+        scene = obj = 0
+    else:
+        stack = params
+        obj = scene if obj is None else obj
+    sel = {f: getattr(stack, f)[scene] for f in SCENE_FIELDS if f not in _BIG}
+    sel.update({f: getattr(stack, f)[obj] for f in OBJECT_FIELDS if f not in _BIG})
+    p = stack.replace(**sel)
+    n_poly, n_obj = stack.obs_planes.shape[1], stack.obj_planes.shape[1]
+    # Flat (scene * pieces, planes, 4) views: one gather per refined pair, no per-query copy.
+    obs_flat = stack.obs_planes.reshape((-1,) + stack.obs_planes.shape[2:])
+    obj_flat = stack.obj_planes.reshape((-1,) + stack.obj_planes.shape[2:])
+
+    def obs_pv(o):
+        return stack.obs_planes[scene, o], stack.obs_verts[scene, o]
+
+    def obj_pv(h):
+        return stack.obj_planes[obj, h], stack.obj_verts[obj, h]
+
     qpos = p.qpos0.at[p.arm_qpos].set(jnp.asarray(q, jnp.float32))
     qpos = qpos.at[p.finger_qpos].set(jnp.asarray(finger, jnp.float32))
     if p.kinematics == "mjx":
@@ -1085,14 +737,16 @@ def check_config(
     # with the polytopes' planes for the nearest pairs (see _refine).
     d_sb = _sdf_box(c[:, None], p.obs_box_pos[None], p.obs_box_rot[None], p.obs_box_half[None])
     dists.append(_masked_min(d_sb - r[:, None], p.m_sph_box))
-    n_poly = p.obs_planes.shape[0]
     lb = _sdf_box(c[:, None], p.obs_obb_pos[None], p.obs_obb_rot[None], p.obs_obb_half[None])
     lb = jnp.where(p.m_sph_poly, lb - r[:, None], FAR)
     dists.append(
         _refine(
             lb,
             NEAR_SPHERE_PAIRS,
-            lambda i: _sdf_planes_at(c[i // n_poly], p.obs_planes, i % n_poly) - r[i // n_poly],
+            lambda i: (
+                _sdf_planes_at(c[i // n_poly], obs_flat, scene * n_poly + i % n_poly)
+                - r[i // n_poly]
+            ),
         )
     )
     d_bb = _sat_box_box(
@@ -1108,7 +762,7 @@ def check_config(
 
     def box_poly(i):
         k, o = i // n_poly, i % n_poly
-        return _sat_box_poly(bpos[k], brot[k], bhalf[k], p.obs_planes[o], p.obs_verts[o])
+        return _sat_box_poly(bpos[k], brot[k], bhalf[k], *obs_pv(o))
 
     dists.append(_refine(lb, NEAR_BOX_PAIRS, box_poly))
 
@@ -1137,7 +791,6 @@ def check_config(
         T = tcp @ jnp.asarray(attach_T, jnp.float32)
         m_sph, m_box = p.m_sph_held, p.m_box_held
     R, t = T[:3, :3], T[:3, 3]
-    n_obj = p.obj_planes.shape[0]
     c_o = (c - t) @ R  # sphere centres in the object frame
     lb = _sdf_box(c_o[:, None], p.obj_obb_pos[None], p.obj_obb_rot[None], p.obj_obb_half[None])
     lb = jnp.where(m_sph[:, None] & p.obj_valid[None], lb - r[:, None], FAR)
@@ -1145,7 +798,9 @@ def check_config(
         _refine(
             lb,
             NEAR_SPHERE_PAIRS,
-            lambda i: _sdf_planes_at(c_o[i // n_obj], p.obj_planes, i % n_obj) - r[i // n_obj],
+            lambda i: (
+                _sdf_planes_at(c_o[i // n_obj], obj_flat, obj * n_obj + i % n_obj) - r[i // n_obj]
+            ),
         )
     )
     bpos_o = (bpos - t) @ R
@@ -1158,7 +813,7 @@ def check_config(
 
     def box_obj(i):
         k, h = i // n_obj, i % n_obj
-        return _sat_box_poly(bpos_o[k], brot_o[k], bhalf[k], p.obj_planes[h], p.obj_verts[h])
+        return _sat_box_poly(bpos_o[k], brot_o[k], bhalf[k], *obj_pv(h))
 
     dists.append(_refine(lb, NEAR_BOX_PAIRS, box_obj))
     if attach_T is not None:
@@ -1179,7 +834,7 @@ def check_config(
             # The obstacle box in the object frame against the piece's own planes.
             pos = (p.obs_box_pos[b] - t) @ R
             rot = R.T @ p.obs_box_rot[b]
-            return _sat_box_poly(pos, rot, p.obs_box_half[b], p.obj_planes[h], p.obj_verts[h])
+            return _sat_box_poly(pos, rot, p.obs_box_half[b], *obj_pv(h))
 
         dists.append(_refine(lb, NEAR_BOX_PAIRS, held_box))
         lb = _sat_box_box(
@@ -1190,9 +845,8 @@ def check_config(
 
         def held_poly(i):
             h, o = i // n_poly, i % n_poly
-            op = _move_planes(p.obj_planes[h], T)
-            ov = _move_points(p.obj_verts[h], T)
-            return _sat_poly_poly(op, ov, p.obs_planes[o], p.obs_verts[o])
+            pl, vt = obj_pv(h)
+            return _sat_poly_poly(_move_planes(pl, T), _move_points(vt, T), *obs_pv(o))
 
         dists.append(_refine(lb, NEAR_BOX_PAIRS, held_poly))
 
@@ -1283,312 +937,3 @@ class BatchChecker:
     ) -> np.ndarray:
         """Whether each configuration collides, shape (B,) bool (see :meth:`distances`)."""
         return self.distances(Q, finger, attach_T, allow_table) < 0.0
-
-
-# ---------------------------------------------------------------------------------------------
-# Second backend: MJX's own contact pipeline (measured, not used for planning)
-
-
-@struct.dataclass
-class ContactModel:
-    """Arrays of the MJX-contact backend (:func:`make_contact_model`)."""
-
-    mjx_model: mjx.Model
-    """The scene on MJX with obstacle-obstacle pairs switched off."""
-    data0: mjx.Data
-    """Template data."""
-    qpos0: jax.Array
-    """(nq,) qpos of the scene."""
-    arm_qpos: jax.Array
-    """(7,) int qpos addresses of the arm joints."""
-    finger_qpos: jax.Array
-    """(2,) int qpos addresses of the finger joints."""
-
-
-def robot_contact_model(scene) -> mujoco.MjModel:
-    """A copy of the scene's model in which only pairs involving a robot geom collide.
-
-    Obstacles (table, clutter, the object at rest) keep their conaffinity but lose their contype,
-    so obstacle-obstacle pairs (the object resting on the table) are never tested; ``ncon > 0``
-    then means "the robot touches something". Used by the MJX-contact backend and the MuJoCo C
-    throughput benchmarks.
-    """
-    m = copy.copy(scene.model)
-    robot_set = set(int(g) for g in scene.robot_geoms)
-    robot_bits = int(np.bitwise_or.reduce(m.geom_contype[list(robot_set)]))
-    for g in range(m.ngeom):
-        if g in robot_set or (m.geom_contype[g] == 0 and m.geom_conaffinity[g] == 0):
-            continue
-        m.geom_contype[g] = 0
-        m.geom_conaffinity[g] = robot_bits
-    return m
-
-
-def make_contact_model(scene) -> ContactModel:
-    """The MJX-contact backend's arrays: the scene with only robot-involving pairs colliding."""
-    m = robot_contact_model(scene)
-    mx = mjx.put_model(m)
-    return ContactModel(
-        mjx_model=mx,
-        data0=mjx.make_data(mx),
-        qpos0=jnp.asarray(scene.data.qpos, jnp.float32),
-        arm_qpos=jnp.asarray(scene.arm_qpos, jnp.int32),
-        finger_qpos=jnp.asarray(scene.finger_qpos, jnp.int32),
-    )
-
-
-def mjx_contact_check(
-    cm: ContactModel, q: jax.Array, finger: jax.Array | float = robot.FINGER_MAX
-) -> tuple[jax.Array, jax.Array]:
-    """MJX's ``kinematics`` + ``collision`` for one configuration (pure; jit and vmap it).
-
-    Args:
-        cm: the backend's arrays (:func:`make_contact_model`).
-        q: (7,) arm joint angles [rad].
-        finger: opening of each finger [m].
-
-    Returns:
-        ``(collides, min_dist)``: whether some contact has negative distance, and the smallest
-        contact distance [m] (capped at :data:`FAR`; MJX reports distances of non-touching pairs
-        only within their margin).
-    """
-    qpos = cm.qpos0.at[cm.arm_qpos].set(jnp.asarray(q, jnp.float32))
-    qpos = qpos.at[cm.finger_qpos].set(jnp.asarray(finger, jnp.float32))
-    d = mjx.kinematics(cm.mjx_model, cm.data0.replace(qpos=qpos))
-    d = mjx.collision(cm.mjx_model, d)
-    dist = d._impl.contact.dist
-    md = jnp.minimum(jnp.min(dist, initial=FAR), FAR)
-    return md < 0.0, md
-
-
-# ---------------------------------------------------------------------------------------------
-# MuJoCo C reference
-
-
-class ReferenceChecker:
-    """MuJoCo C ground truth of :func:`check_config`'s query (``mj_kinematics`` + ``mj_collision``).
-
-    Uses the scene's own model; the object at rest is where ``scene.data`` has it (or
-    ``object_pose``). Only contacts the kernel models count: those involving a robot geom, and,
-    with a carried object, the object's contacts except with the hand and fingers (and the table
-    when ``allow_table``).
-    """
-
-    def __init__(self, scene, object_pose: np.ndarray | None = None):
-        self.model = scene.model
-        self.data = mujoco.MjData(self.model)
-        self.qpos0 = scene.data.qpos.copy()
-        if object_pose is not None:
-            a = scene.object_qpos
-            self.qpos0[a : a + 7] = check_pose(object_pose, "object_pose")
-        self.arm_qpos, self.finger_qpos = scene.arm_qpos, scene.finger_qpos
-        self.object_qpos = scene.object_qpos
-        m = self.model
-        self.is_robot = np.zeros(m.ngeom, dtype=bool)
-        self.is_robot[scene.robot_geoms] = True
-        self.is_object = np.zeros(m.ngeom, dtype=bool)
-        self.is_object[scene.object_geoms] = True
-        hand = [mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, n) for n in HAND_BODIES]
-        self.is_hand = np.isin(m.geom_bodyid, hand) & self.is_robot
-        self.is_table = np.arange(m.ngeom) == scene.table_geom
-        self.tcp = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SITE, robot.TCP_SITE)
-
-    def min_distance(
-        self,
-        q: np.ndarray,
-        finger: float = robot.FINGER_MAX,
-        attach_T: np.ndarray | None = None,
-        allow_table: bool = False,
-    ) -> float:
-        """Smallest distance [m] of the relevant contacts (``inf`` if there is none)."""
-        m, d = self.model, self.data
-        d.qpos[:] = self.qpos0
-        d.qpos[self.arm_qpos] = q
-        d.qpos[self.finger_qpos] = finger
-        if attach_T is not None:
-            mujoco.mj_kinematics(m, d)
-            tcp = np.eye(4)
-            tcp[:3, :3] = d.site_xmat[self.tcp].reshape(3, 3)
-            tcp[:3, 3] = d.site_xpos[self.tcp]
-            T = tcp @ np.asarray(attach_T, dtype=float)
-            quat = np.zeros(4)
-            mujoco.mju_mat2Quat(quat, T[:3, :3].reshape(-1))
-            a = self.object_qpos
-            d.qpos[a : a + 3] = T[:3, 3]
-            d.qpos[a + 3 : a + 7] = quat
-        mujoco.mj_kinematics(m, d)
-        mujoco.mj_collision(m, d)
-        if d.ncon == 0:
-            return math.inf
-        geom = d.contact.geom[: d.ncon]
-        dist = d.contact.dist[: d.ncon]
-        g1, g2 = geom[:, 0], geom[:, 1]
-        rob1, rob2 = self.is_robot[g1], self.is_robot[g2]
-        obj1, obj2 = self.is_object[g1], self.is_object[g2]
-        if attach_T is None:
-            relevant = rob1 | rob2
-        else:
-            hand = self.is_hand[g1] | self.is_hand[g2]
-            table = self.is_table[g1] | self.is_table[g2]
-            with_obj = obj1 | obj2
-            relevant = ((rob1 | rob2) & ~with_obj) | (with_obj & ~hand & ~(table & allow_table))
-        if not np.any(relevant):
-            return math.inf
-        return float(dist[relevant].min())
-
-    def min_distances(
-        self,
-        Q: np.ndarray,
-        finger: float = robot.FINGER_MAX,
-        attach_T: np.ndarray | None = None,
-        allow_table: bool = False,
-    ) -> np.ndarray:
-        """:meth:`min_distance` of each row of ``Q`` (B, 7), shape (B,), [m]."""
-        return np.array([self.min_distance(q, finger, attach_T, allow_table) for q in Q])
-
-
-# ---------------------------------------------------------------------------------------------
-# Agreement with MuJoCo C: test distributions and rates
-
-
-@dataclass(frozen=True)
-class Agreement:
-    """How a collision test agrees with MuJoCo C on a set of configurations.
-
-    A configuration is *penetrating* when MuJoCo C's smallest relevant contact distance is below
-    ``-tol``, *free* when MuJoCo C reports no relevant contact with negative distance; the ones in
-    between (touching within ``tol``) count for neither rate.
-    """
-
-    n: int
-    """Configurations compared."""
-    n_penetrating: int
-    """Penetrating by more than ``tol`` in MuJoCo C."""
-    n_free: int
-    """Free in MuJoCo C."""
-    missed: int
-    """Penetrating ones the tested backend called free (must be 0 for the planning kernel)."""
-    false_alarms: int
-    """Free ones the tested backend called colliding."""
-    tol: float
-    """Penetration tolerance [m]."""
-
-    @property
-    def miss_rate(self) -> float:
-        """``missed / n_penetrating`` (0 when nothing penetrates)."""
-        return self.missed / max(self.n_penetrating, 1)
-
-    @property
-    def false_alarm_rate(self) -> float:
-        """``false_alarms / n_free`` (0 when nothing is free)."""
-        return self.false_alarms / max(self.n_free, 1)
-
-    def to_dict(self) -> dict:
-        """Fields and both rates, for tables and JSON."""
-        return {
-            **asdict(self),
-            "miss_rate": self.miss_rate,
-            "false_alarm_rate": self.false_alarm_rate,
-        }
-
-
-def agreement(collides: np.ndarray, reference_dist: np.ndarray, tol: float = 1e-3) -> Agreement:
-    """Compare a backend's verdicts (B,) bool with MuJoCo C's distances (B,) [m] (``inf``: none)."""
-    collides = np.asarray(collides, dtype=bool)
-    ref = np.asarray(reference_dist, dtype=float)
-    if collides.shape != ref.shape:
-        raise InvalidConfig(f"shapes differ: verdicts {collides.shape}, distances {ref.shape}")
-    pen, free = ref < -tol, ref >= 0.0
-    return Agreement(
-        n=int(ref.size),
-        n_penetrating=int(pen.sum()),
-        n_free=int(free.sum()),
-        missed=int((pen & ~collides).sum()),
-        false_alarms=int((free & collides).sum()),
-        tol=float(tol),
-    )
-
-
-CONFIG_KINDS = ("uniform", "lines", "low", "low_lines")
-"""Kinds of :func:`sample_configs`."""
-
-
-def _low_configs(
-    rng: np.random.Generator, n: int, table_height: float, band: tuple[float, float]
-) -> np.ndarray:
-    """Uniform configurations whose tcp is ``band`` [m] above (or below) the table top."""
-    out, have = [], 0
-    while have < n:
-        Q = rng.uniform(robot.JOINT_LOWER, robot.JOINT_UPPER, size=(4 * n + 64, 7))
-        z = robot.dh_forward_kinematics(Q)[:, 2, 3] - table_height
-        Q = Q[(z >= band[0]) & (z <= band[1])]
-        out.append(Q)
-        have += len(Q)
-    return np.concatenate(out)[:n]
-
-
-def sample_configs(
-    rng: np.random.Generator,
-    n: int,
-    kind: str = "uniform",
-    table_height: float = 0.0,
-    band: tuple[float, float] = (-0.02, 0.15),
-) -> np.ndarray:
-    """Test configurations of the agreement benchmarks, shape (n, 7), [rad], within joint limits.
-
-    Kinds: ``uniform`` (uniform in the joint box); ``lines`` (uniform points on segments between
-    two uniform configurations); ``low`` (uniform ones whose tcp lies ``band`` [m] above the table
-    top: the hand near the table); ``low_lines`` (points on segments between two ``low`` ones,
-    sweeping the hand over the table, where planning queries are hard).
-
-    Raises:
-        InvalidConfig: for an unknown kind (the message lists the valid ones).
-    """
-    if kind not in CONFIG_KINDS:
-        raise InvalidConfig(f"kind {kind!r} not known; valid kinds: {', '.join(CONFIG_KINDS)}")
-    lo, hi = robot.JOINT_LOWER, robot.JOINT_UPPER
-    if kind == "uniform":
-        return rng.uniform(lo, hi, size=(n, 7))
-    if kind == "low":
-        return _low_configs(rng, n, table_height, band)
-    if kind == "lines":
-        a, b = rng.uniform(lo, hi, size=(2, n, 7))
-    else:
-        a, b = _low_configs(rng, 2 * n, table_height, band).reshape(2, n, 7)
-    t = rng.uniform(0.0, 1.0, size=(n, 1))
-    return a + t * (b - a)
-
-
-def boundary_configs(
-    reference: Callable[[np.ndarray], float],
-    rng: np.random.Generator,
-    Q_a: np.ndarray,
-    Q_b: np.ndarray,
-    spread: float = 0.01,
-    iters: int = 14,
-) -> np.ndarray:
-    """Configurations at MuJoCo C's contact boundary: the hardest cases for missed contacts.
-
-    On each segment from ``Q_a[i]`` to ``Q_b[i]`` (both (N, 7)) whose ends disagree (one free, one
-    in contact under ``reference``, a function of one configuration returning the MuJoCo C
-    distance), bisects ``iters`` times to the boundary, then steps a random fraction in
-    ``[-spread, spread]`` of the segment along it. Agreeing segments are skipped.
-
-    Returns:
-        (M, 7) configurations, M <= N, [rad].
-    """
-    out = []
-    for a, b in zip(np.asarray(Q_a, float), np.asarray(Q_b, float), strict=True):
-        ca, cb = reference(a) < 0, reference(b) < 0
-        if ca == cb:
-            continue
-        lo, hi = (0.0, 1.0) if not ca else (1.0, 0.0)  # lo free, hi in contact
-        for _ in range(iters):
-            mid = 0.5 * (lo + hi)
-            if reference(a + mid * (b - a)) < 0:
-                hi = mid
-            else:
-                lo = mid
-        t = hi + rng.uniform(-spread, spread)
-        out.append(np.clip(a + t * (b - a), robot.JOINT_LOWER, robot.JOINT_UPPER))
-    return np.asarray(out).reshape(-1, 7)
