@@ -217,22 +217,31 @@ def test_table_contact_tolerance_for_lift_off(empty_scene):
     checker.release()
 
 
-def test_free_object_is_an_obstacle_and_held_one_spares_the_hand(empty_scene):
-    """An object overlapping the hand collides when free and is ignored by the holding hand."""
+def test_free_object_is_an_obstacle_and_held_one_spares_only_the_pads(empty_scene):
+    """An object between the closed pads is held; free it collides; in the palm it never fits."""
     checker = CollisionChecker(empty_scene)
     t_tcp = checker.tcp_pose(Q_HIGH)
-    # the object centred on the tcp, overlapping the fingers and the hand
+    # the object (a pyramid, base towards the palm) centred on the tcp, overlapping the pads
     t_tcp_obj = np.eye(4)
-    t_tcp_obj[2, 3] = -0.03
     checker.set_attached(t_tcp_obj, finger_opening=0.02)
-    assert checker.is_valid(Q_HIGH)
+    assert checker.attach_distance > 0.01  # 1.7 cm from the palm
+    assert checker.is_valid(Q_HIGH) and checker.is_valid(Q_HIGH, exact=True)
     pose = matrix_to_pose(t_tcp @ t_tcp_obj)
     checker.release(object_pose=pose)
     assert not checker.holding
     assert not checker.is_valid(Q_HIGH)
     names = {n for c in checker.contacts(Q_HIGH) for n in (c.geom1, c.geom2)}
     assert any(n.startswith("object_col") for n in names)
+    assert any("finger" in n for n in names)
     assert not any(n.startswith("held_") for n in names)
+    # 3 cm towards the palm: the held object overlaps the palm, which no motion can fix
+    t_tcp_obj[2, 3] = -0.03
+    checker.set_attached(t_tcp_obj, finger_opening=0.02)
+    assert checker.attach_distance < -0.01
+    assert not checker.is_valid(Q_HIGH) and not checker.is_valid(Q_HIGH, exact=True)
+    assert not checker.is_valid_batch(np.stack([Q_HIGH, Q_LOW])).any()
+    checker.release()
+    assert checker.attach_distance == np.inf
 
 
 def test_held_object_hits_clutter(cluttered):

@@ -3,20 +3,24 @@
 :class:`CollisionChecker` is built once per :class:`~mjx_reorient.world.scene.Scene`. Its constructor
 does all host-side setup: it copies the scene's spec, adds a second copy of the object's collision
 pieces as a body fixed to the hand (the *held* object), resolves every id, and sets the geoms'
-``contype``/``conaffinity`` bits so that MuJoCo's own broadphase generates only the pairs that
-matter. A check is then ``mj_kinematics`` + ``mj_collision`` on one ``MjData`` and a look at
-``ncon``.
+``contype``/``conaffinity`` bits so that MuJoCo's own broadphase generates exactly the pairs that
+the scene's :class:`~mjx_reorient.motion.contacts.ContactPolicy` counts in the current state
+(:func:`~mjx_reorient.motion.contacts.contact_bits` of its role table). A check is then
+``mj_kinematics`` + ``mj_collision`` on one ``MjData`` and a look at ``ncon``.
 
-Which pairs count:
+Which pairs count is the policy's (see :mod:`mjx_reorient.motion.contacts`): robot geoms against
+the table, the clutter and each other (the model's ``<exclude>`` pairs and MuJoCo's parent-child
+filter are kept, the latter as explicit excludes, see below); the free object, where it rests,
+against the whole robot, pads included; while holding (:meth:`CollisionChecker.set_attached`) the
+held object, rigidly attached at ``T_tcp_object`` to the tcp, against the table, the clutter and
+every robot geom except the finger pads. With ``allow_table_contact`` the held object may touch
+or penetrate the table by up to ``table_tolerance``, for the lift-off and set-down moments.
 
-* robot geoms against the table, the clutter and each other (the model's ``<exclude>`` pairs and
-  MuJoCo's parent-child filter are kept, the latter as explicit excludes, see below);
-* the free object, where it rests, against the robot (not against the table it rests on);
-* while holding (:meth:`CollisionChecker.set_attached`): the held object, rigidly attached at
-  ``T_tcp_object`` to the tcp, against the table, the clutter and the robot's links, except the
-  fingers and the hand that hold it (and link7, which MuJoCo treats as the same rigid body as the
-  hand). With ``allow_table_contact`` the held object may touch or penetrate the table by up to
-  ``table_tolerance``, for the lift-off and set-down moments.
+The held object shares a weld body with the hand and link7, so MuJoCo never reports those pairs;
+they do not change with the configuration, so :meth:`CollisionChecker.set_attached` measures them
+once (``mj_geomDistance``) and a grasp whose object penetrates the palm or link7 makes every
+holding configuration invalid. That test is exact (no padding): the padding is slack for checking
+motions at discrete steps, and a rigid attachment has none.
 
 Padding: robot geoms and the held object get ``geom_margin = padding``, so MuJoCo reports every
 pair closer than ``padding`` [m] and the planner treats such a configuration as invalid. The
@@ -24,8 +28,8 @@ ground truth is the true geometry: :meth:`CollisionChecker.check_path` (dense, 0
 check with ``exact=True`` count only real penetration. The padding is the slack that lets motions
 checked at a coarse joint-space step pass that dense check.
 
-Bits: robot ``1/1``; table, clutter and any other colliding scene geom ``2/1``; the active object
-``4/1`` when free (robot only), ``4/3`` when held (robot and environment); inactive copies ``0/0``.
+Bits: one per counted pair of roles (:func:`~mjx_reorient.motion.contacts.contact_bits`); the
+inactive copy of the object (the free one while holding, the held one when free) gets ``0/0``.
 MuJoCo's parent filter is switched off (``mjDSBL_FILTERPARENT``) and replaced by explicit excludes
 of the robot's parent-child weld pairs, so that the held object, a child of the hand, is still
 checked against link6.
@@ -42,6 +46,14 @@ import numpy as np
 
 from mjx_reorient.errors import InvalidConfig, InvalidPose
 from mjx_reorient.geometry import check_pose, matrix_to_quat
+from mjx_reorient.motion.contacts import (
+    DEFAULT_TABLE_TOLERANCE,
+    OBJECT,
+    ContactPolicy,
+    ContactState,
+    contact_bits,
+    role_table,
+)
 from mjx_reorient.world import robot
 from mjx_reorient.world.scene import OBJECT_BODY
 
@@ -60,20 +72,13 @@ __all__ = [
 DEFAULT_PADDING = 0.004
 """Safety padding in [m]: pairs closer than this count as colliding."""
 
-DEFAULT_TABLE_TOLERANCE = 0.003
-"""Largest penetration in [m] of the held object into the table when table contact is allowed."""
-
 DENSE_RESOLUTION = 0.01
 """Joint-space step in [rad] (L2 over the 7 arm joints) of the dense ground-truth path check."""
 
 HELD_BODY = "held_object"
 """Name of the body, a child of the hand, that carries the held copy of the object."""
 
-_ROBOT_BITS = (1, 1)
-_ENV_BITS = (2, 1)
-_FREE_OBJECT_BITS = (4, 1)
-_HELD_OBJECT_BITS = (4, 3)
-_OFF_BITS = (0, 0)
+_COMPILE_BITS = (1, 1)  # the held copy collides at compile time, so bounding volumes are built
 _LIMIT_TOL = 1e-9
 
 
@@ -195,6 +200,7 @@ class CollisionChecker:
             over ``mj_kinematics`` + ``mj_collision`` (False, the default: on the 2-core CPU the
             loop measured 88k-135k checks/s against the batch's 64k-114k, because the batch runs
             the whole position stage; see ``experiments/bench_planning.py``).
+        policy: the scene's contact policy (built from ``scene`` and ``table_tolerance`` if None).
 
     Raises:
         InvalidConfig: a negative padding or tolerance, a bad finger opening or batch size.
@@ -209,6 +215,7 @@ class CollisionChecker:
         batch_size: int = 1024,
         nthread: int = 0,
         use_batch: bool = False,
+        policy: ContactPolicy | None = None,
     ):
         if not (math.isfinite(padding) and padding >= 0):
             raise InvalidConfig(f"padding: must be a finite number >= 0 m, got {padding!r}")
@@ -242,15 +249,29 @@ class CollisionChecker:
         self.robot_geoms = np.asarray(robot.robot_collision_geoms(m), dtype=int)
         self.object_geoms = np.flatnonzero(colliding & (m.geom_bodyid == obj_body))
         self.held_geoms = np.flatnonzero(m.geom_bodyid == self.held_body)
-        special = np.zeros(m.ngeom, dtype=bool)
-        special[self.robot_geoms] = True
-        special[self.object_geoms] = True
-        special[self.held_geoms] = True
-        self.env_geoms = np.flatnonzero(colliding & ~special)
         self._geom_names = [m.geom(g).name for g in range(m.ngeom)]
         is_held = np.zeros(m.ngeom, dtype=bool)
         is_held[self.held_geoms] = True
         self._is_held = is_held
+        self.policy = policy if policy is not None else ContactPolicy(scene, self.table_tolerance)
+        self.roles = self._map_roles(scene, self.policy)
+        self._bits = self._state_bits()
+        self.env_geoms = np.flatnonzero(
+            colliding
+            & ~np.isin(np.arange(m.ngeom), [*self.robot_geoms, *self.object_geoms])
+            & ~is_held
+        )
+        # robot geoms on the held body's weld (link7, the palm): invisible to the broadphase
+        held_weld = m.body_weldid[self.held_body]
+        robot_weld = m.body_weldid[m.geom_bodyid[self.robot_geoms]]
+        held_table = role_table(ContactState.HOLDING)
+        self._weld_pairs = [
+            (int(h), int(r))
+            for r in self.robot_geoms[robot_weld == held_weld]
+            for h in self.held_geoms
+            if held_table[self.roles[h], self.roles[r]]
+        ]
+        self.attach_distance = math.inf
         site = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SITE, robot.TCP_SITE)
         hand = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, "hand")
         if site < 0 or m.site_bodyid[site] != hand:
@@ -259,8 +280,6 @@ class CollisionChecker:
         self._t_hand_tcp[:3, :3] = _quat_to_mat(m.site_quat[site])
         self._t_hand_tcp[:3, 3] = m.site_pos[site]
 
-        self._set_bits(self.robot_geoms, _ROBOT_BITS)
-        self._set_bits(self.env_geoms, _ENV_BITS)
         m.geom_margin[:] = 0.0
         m.geom_gap[:] = 0.0
         m.geom_margin[self.robot_geoms] = self.padding
@@ -318,18 +337,43 @@ class CollisionChecker:
                 quat=g.quat,
                 group=g.group,
                 # colliding at compile time, so the compiler builds the body's bounding volumes
-                contype=_HELD_OBJECT_BITS[0],
-                conaffinity=_HELD_OBJECT_BITS[1],
+                contype=_COMPILE_BITS[0],
+                conaffinity=_COMPILE_BITS[1],
                 density=0.0,
                 rgba=[0.2, 0.8, 0.3, 0.5],
             )
-        for finger in ("left_finger", "right_finger"):
-            spec.add_exclude(bodyname1=HELD_BODY, bodyname2=finger)
         return spec.compile()
 
-    def _set_bits(self, geoms: np.ndarray, bits: tuple[int, int]) -> None:
-        self.model.geom_contype[geoms] = bits[0]
-        self.model.geom_conaffinity[geoms] = bits[1]
+    def _map_roles(self, scene, policy: ContactPolicy) -> np.ndarray:
+        """(ngeom,) policy roles of this model's geoms: the scene's, in order, plus held copies."""
+        m, base = self.model, scene.model
+        others = np.flatnonzero(~self._is_held)
+        if len(others) != base.ngeom or any(
+            m.geom(int(g)).name != base.geom(i).name for i, g in enumerate(others)
+        ):
+            raise InvalidConfig("the checker's model does not extend the scene's geoms in order")
+        roles = np.empty(m.ngeom, dtype=np.int64)
+        roles[others] = policy.roles
+        roles[self.held_geoms] = OBJECT
+        return roles
+
+    def _state_bits(self) -> dict:
+        """contype / conaffinity of every geom per (holding) state, from the policy's table."""
+        out = {}
+        for holding in (False, True):
+            state = ContactState.HOLDING if holding else ContactState.FREE
+            ct, ca = contact_bits(role_table(state))
+            g_ct, g_ca = ct[self.roles].copy(), ca[self.roles].copy()
+            off = self.object_geoms if holding else self.held_geoms
+            g_ct[off] = 0
+            g_ca[off] = 0
+            out[holding] = (g_ct, g_ca)
+        return out
+
+    def _apply_bits(self, holding: bool) -> None:
+        ct, ca = self._bits[holding]
+        self.model.geom_contype[:] = ct
+        self.model.geom_conaffinity[:] = ca
         self._sync_bodies()
 
     def _sync_bodies(self) -> None:
@@ -405,11 +449,22 @@ class CollisionChecker:
         t_hand_obj = self._t_hand_tcp @ t
         self.model.body_pos[self.held_body] = t_hand_obj[:3, 3]
         self.model.body_quat[self.held_body] = matrix_to_quat(t_hand_obj[:3, :3])
-        self._set_bits(self.held_geoms, _HELD_OBJECT_BITS)
-        self._set_bits(self.object_geoms, _OFF_BITS)
+        self._apply_bits(True)
+        self.attach_distance = self._weld_distance()
         self.holding = True
         self.allow_table_contact = bool(allow_table_contact)
         self.t_tcp_object = t.copy()
+
+    def _weld_distance(self) -> float:
+        """Smallest signed distance [m] of the held object to the palm and link7 (rigid, any q)."""
+        if not self._weld_pairs:
+            return math.inf
+        m, d = self.model, self.data
+        mujoco.mj_kinematics(m, d)
+        fromto = np.zeros(6)
+        return float(
+            min(mujoco.mj_geomDistance(m, d, h, r, 0.05, fromto) for h, r in self._weld_pairs)
+        )
 
     def set_allow_table_contact(self, allow: bool) -> None:
         """Switch the held object's tolerated table contact on or off (no effect when free)."""
@@ -428,8 +483,8 @@ class CollisionChecker:
             self.set_object_pose(object_pose)
         if finger_opening is not None:
             self.set_finger_opening(finger_opening)
-        self._set_bits(self.held_geoms, _OFF_BITS)
-        self._set_bits(self.object_geoms, _FREE_OBJECT_BITS)
+        self._apply_bits(False)
+        self.attach_distance = math.inf
         self.holding = False
         self.allow_table_contact = False
         self.t_tcp_object = None
@@ -453,6 +508,8 @@ class CollisionChecker:
     def _collides(self, exact: bool = False) -> bool:
         """Run collision on ``self.data`` (kinematics done) and decide from its contacts."""
         d = self.data
+        if self.attach_distance < 0.0:
+            return True  # the grasp itself puts the object into the palm or link7
         mujoco.mj_collision(self.model, d)
         if d.ncon == 0:
             return False
@@ -546,7 +603,9 @@ class CollisionChecker:
             b.forward(ids=None if n == self.batch_size else np.arange(n), stage=stage)
             free = ncon[:n] == 0
             out[start : start + n] = free
-            if exact or (self.holding and self.allow_table_contact):
+            if self.attach_distance < 0.0:
+                out[start : start + n] = False
+            elif exact or (self.holding and self.allow_table_contact):
                 # the batch reports no contacts, only their number: decide these one by one
                 for i in np.flatnonzero(~free):
                     self.data.qpos[self.arm_qpos] = chunk[i]
