@@ -21,9 +21,10 @@ from test_plan import (
 )
 
 from mjx_reorient.errors import InvalidConfig
-from mjx_reorient.motion.execution import ExecConfig, ExecResult, execute_plan
 from mjx_reorient.motion.check import check_plan
+from mjx_reorient.motion.execution import ExecConfig, ExecResult, execute_plan
 from mjx_reorient.motion.plan import Plan, Step
+from mjx_reorient.world.problem import Clutter
 
 
 @pytest.fixture(scope="module")
@@ -52,6 +53,7 @@ def test_valid_plan_succeeds(result, problem):
     assert np.linalg.norm(result.final_pose[:3] - problem.start_pose[:3]) > 0.07
     assert result.sim_time > 2.0 and result.wall_time > 0
     assert result.unconverged_moves == []
+    assert result.failed_rules == [] and result.violations == []
     d = result.to_dict()
     assert d["success"] is True and len(d["final_pose"]) == 7
 
@@ -75,6 +77,7 @@ def test_early_release_drops_object(problem, parts):
     res = execute_plan(make_plan(problem, early_release_steps(parts)), problem)
     assert not res.success
     assert res.object_dropped and res.drop_time is not None
+    assert "dropped" in res.failed_rules and "not-at-goal" in res.failed_rules
     assert res.pos_err > 0.05
     assert "dropped" in res.reason and "from the goal" in res.reason
 
@@ -86,6 +89,8 @@ def test_path_through_table_hits_obstacle(problem, parts):
     assert res.arm_hit_obstacle and not res.success
     assert res.first_hit_geoms is not None and res.first_hit_geoms[1] == "table"
     assert "finger" in res.first_hit_geoms[0]
+    assert res.failed_rules == ["robot-table"]
+    assert res.violations[0]["rule"] == "robot-table" and res.violations[0]["geom2"] == "table"
     assert res.first_hit_time is not None and 0 < res.first_hit_time <= res.sim_time
     # The box itself was placed correctly before the arm went into the table.
     assert res.pos_err < 0.01
@@ -99,6 +104,29 @@ def test_weak_grasp_slips(problem, parts):
     assert res.final_pose[2] < problem.start_pose[2] + 0.01
 
 
+def test_held_object_pushed_through_clutter_fails():
+    """A carry whose object (not the hand) sweeps through a clutter box fails in physics."""
+    # The box's top (4.6 cm) is above the carried object's bottom (4 cm) and below the pads (5.2 cm).
+    box = Clutter(
+        pose=np.array([0.5, 0.06, 0.023, 1.0, 0, 0, 0]),
+        half_size=(0.05, 0.01, 0.023),
+        source={"box": [0.05, 0.01, 0.023]},
+    )
+    free = box_problem(dy=0.12)
+    steps = pick_place_steps(pick_place_parts(free, lift=0.10, carry_dz=0.06))
+    assert execute_plan(make_plan(free, steps), free).success  # without the box: fine
+    blocked = box_problem(dy=0.12, clutter=(box,))
+    plan = make_plan(blocked, steps)
+    errs = check_plan(plan, blocked).errors
+    assert len(errs) == 1 and "carried object touches clutter" in errs[0], errs
+    res = execute_plan(plan, blocked)
+    assert not res.success
+    assert res.failed_rules[0] == "object-clutter", res.reason
+    assert not res.arm_hit_obstacle
+    first = res.violations[0]
+    assert first["geom1"].startswith("object") and first["geom2"] == "clutter_0_box"
+
+
 def test_no_solution_plan_fails_fast(problem):
     plan = Plan(
         status="no_solution",
@@ -108,6 +136,7 @@ def test_no_solution_plan_fails_fast(problem):
     )
     res = execute_plan(plan, problem)
     assert not res.success and res.sim_time == 0.0 and "no grasp" in res.reason
+    assert res.failed_rules == ["no-solution"]
 
 
 def test_config_validation():

@@ -19,8 +19,8 @@ from hypothesis import strategies as st
 
 from mjx_reorient.errors import InvalidPlan
 from mjx_reorient.geometry import matrix_to_quat, pose_to_matrix
-from mjx_reorient.motion.costs import path_cost, plan_metric, resample_path
 from mjx_reorient.motion.check import CheckConfig, check_plan
+from mjx_reorient.motion.costs import path_cost, plan_metric, resample_path
 from mjx_reorient.motion.plan import Plan, Step, load_plan, plan_paths, save_plan
 from mjx_reorient.world import robot
 from mjx_reorient.world.objects import load_library_object

@@ -5,11 +5,22 @@
 the arm's position actuators (``actuator1..7``) track the plan's waypoints and the ``fingers``
 actuator closes and opens the gripper. Nothing is welded or teleported: the fingers hold the
 object by friction alone, so a plan that grasps badly, drops the object or drags it through
-clutter fails here even when it passed :func:`mjx_reorient.motion.plan.check_plan`.
+clutter fails here even when it passed :func:`mjx_reorient.motion.check.check_plan`.
+
+Every simulation step's contacts are judged by the scene's
+:class:`~mjx_reorient.motion.contacts.ContactPolicy`, in the gripper's state: ``FREE`` until a
+grasp starts closing, ``HOLDING`` from then until a release has opened the fingers
+(``HOLDING_ON_TABLE`` while the object is within ``lift_radius`` of where it was picked up or of
+where the plan sets it down next). Success needs the object at the goal, no counted contact
+(robot-table, robot-clutter, self-collision, robot-object outside the pads, pads-object while
+not holding, held object-clutter, held object-table away from the pick and place spots) and no
+drop (the object slipping in the grasp, losing either pad while carried, or falling after a
+release). :attr:`ExecResult.failed_rules` names what failed.
 """
 
 from __future__ import annotations
 
+import copy
 import math
 import os
 import time
@@ -20,6 +31,7 @@ import mujoco
 import numpy as np
 
 from mjx_reorient.errors import InvalidConfig
+from mjx_reorient.motion.contacts import ContactPolicy, ContactState
 from mjx_reorient.motion.plan import Plan, Step, pose_error
 from mjx_reorient.world import robot
 from mjx_reorient.world.problem import Problem
@@ -69,6 +81,16 @@ class ExecConfig:
     in [m], from where the grasp put it."""
     fall_tol: float = 0.02
     """After a release the object counts as dropped if it falls this far, in [m]."""
+    pad_loss_time: float = 0.1
+    """While carried (from the end of a grasp to the start of its release) the object counts as
+    dropped if it touches neither pad, or only one, for this long, in [s]."""
+    contact_tol: float = 0.0
+    """Contacts count only if they penetrate deeper than this, in [m] (0: any penetration)."""
+    lift_radius: float = 0.02
+    """While holding, object-table contact is tolerated within this horizontal distance in [m]
+    of the pick-up spot and of the plan's next placement (lifting off, setting down) ..."""
+    table_tolerance: float = 0.003
+    """... up to this penetration, in [m]."""
     impratio: float | None = None
     """``model.opt.impratio`` override (the Panda model sets 10); None keeps the model's."""
     noslip_iterations: int | None = 5
@@ -101,6 +123,8 @@ class ExecConfig:
             "rot_tol",
             "slip_tol",
             "fall_tol",
+            "pad_loss_time",
+            "lift_radius",
             "video_fps",
         ):
             v = getattr(self, name)
@@ -115,6 +139,8 @@ class ExecConfig:
             "release_time",
             "start_settle",
             "final_settle",
+            "contact_tol",
+            "table_tolerance",
         ):
             v = getattr(self, name)
             if not (isinstance(v, (int, float)) and math.isfinite(v) and v >= 0):
@@ -144,8 +170,8 @@ class ExecResult:
     """Outcome of :func:`execute_plan`."""
 
     success: bool
-    """The object ended within ``pos_tol`` / ``rot_tol`` of the goal (1 cm / 10 deg by default)
-    and no robot geom ever touched the table or clutter."""
+    """The object ended within ``pos_tol`` / ``rot_tol`` of the goal (1 cm / 10 deg by default),
+    no contact the policy counts ever happened and the object was never dropped."""
     final_pose: np.ndarray
     """The object's pose at the end, shape (7,), ``[x, y, z, qw, qx, qy, qz]``."""
     pos_err: float
@@ -172,6 +198,14 @@ class ExecResult:
     """Largest deviation in [rad] of an arm joint from its actuator target during the moves."""
     unconverged_moves: list[int] = field(default_factory=list)
     """Indices of move steps after which the arm did not converge within the timeout."""
+    failed_rules: list[str] = field(default_factory=list)
+    """The broken success criteria in the order they first happened: contact rules of
+    :data:`~mjx_reorient.motion.contacts.RULES` (``"robot-table"``, ``"object-clutter"``,
+    ``"robot-object"``, ...), ``"dropped"``, ``"not-at-goal"`` (``"no-solution"`` for a plan
+    without steps); empty on success."""
+    violations: list[dict] = field(default_factory=list)
+    """The first counted contact of each contact rule: ``{"rule", "time" [s], "geom1",
+    "geom2", "depth" [m]}`` (``geom1`` is the robot's or the object's geom)."""
     video: str | None = None
     """Path of the video or keyframe folder written, or None."""
 
@@ -272,13 +306,14 @@ class _Recorder:
 class _Runner:
     """One physics run: the scene, the actuator ids and the contact/drop monitors."""
 
-    def __init__(self, problem: Problem, config: ExecConfig, video):
+    def __init__(self, problem: Problem, config: ExecConfig, video, placements, scene=None):
         from mjx_reorient.world.scene import Scene
 
         self.cfg = config
         self.problem = problem
-        self.scene = Scene(problem)
-        m = self.model = self.scene.model
+        self.scene = Scene(problem) if scene is None else scene
+        # a copy: the physics options below must not leak into the shared scene
+        m = self.model = copy.copy(self.scene.model)
         if config.timestep is not None:
             m.opt.timestep = config.timestep
         if config.impratio is not None:
@@ -291,11 +326,9 @@ class _Runner:
                 if config.elliptic_cone
                 else mujoco.mjtCone.mjCONE_PYRAMIDAL
             )
-        fingers = [
-            mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, b)
-            for b in ("left_finger", "right_finger")
-        ]
-        pads = [int(g) for g in self.scene.robot_geoms if m.geom_bodyid[g] in fingers]
+        self.policy = ContactPolicy(self.scene, table_tolerance=config.table_tolerance)
+        self.pad_sets = [np.asarray(p, dtype=int) for p in self.policy.pads]
+        pads = [int(g) for p in self.policy.pads for g in p]
         if config.pad_priority:
             m.geom_priority[pads] = np.maximum(m.geom_priority[pads], 1)
         if config.grip_friction is not None:
@@ -316,11 +349,8 @@ class _Runner:
         fj = [mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, j) for j in robot.FINGER_JOINTS]
         self.finger_dof = np.array([m.jnt_dofadr[j] for j in fj])
         self.tcp = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SITE, robot.TCP_SITE)
-        self.is_robot = np.zeros(m.ngeom, dtype=bool)
-        self.is_robot[self.scene.robot_geoms] = True
-        self.is_obstacle = np.zeros(m.ngeom, dtype=bool)
-        self.is_obstacle[self.scene.table_geom] = True
-        self.is_obstacle[self.scene.clutter_geoms] = True
+        self.is_object = np.zeros(m.ngeom, dtype=bool)
+        self.is_object[self.scene.object_geoms] = True
         self.oq = self.scene.object_qpos
         self.obj_body = self.scene.object_body
 
@@ -331,7 +361,15 @@ class _Runner:
 
         self.hit_time: float | None = None
         self.hit_geoms: tuple[str, str] | None = None
+        self.first: dict[str, dict] = {}  # rule -> its first violation
+        self.state = ContactState.FREE
+        self.placements = [np.asarray(p, dtype=float) for p in placements]
+        self.n_released = 0
+        self.spots: list[np.ndarray] = []  # xy where the held object may touch the table
+        self.carrying = False  # between a grasp's end and its release: pads must hold
+        self.pad_seen = np.zeros(2)  # last time each pad touched the object while carrying
         self.drop_time: float | None = None
+        self.drop_why = ""
         self.grasp_rel: np.ndarray | None = None  # object origin in the tcp frame while held
         self.release_z: float | None = None  # object z at the last release
         self.max_track = 0.0
@@ -352,30 +390,56 @@ class _Runner:
     def step(self) -> None:
         m, d = self.model, self.data
         mujoco.mj_step(m, d)
-        if self.hit_time is None and d.ncon:
+        t = float(d.time)
+        if d.ncon:
+            self._judge_contacts(t)
+        if self.carrying:
             g = d.contact.geom[: d.ncon]
-            dist = d.contact.dist[: d.ncon]
-            bad = (
-                (self.is_robot[g[:, 0]] & self.is_obstacle[g[:, 1]])
-                | (self.is_robot[g[:, 1]] & self.is_obstacle[g[:, 0]])
-            ) & (dist <= 0)
-            if bad.any():
-                a, b = (int(x) for x in g[int(np.argmax(bad))])
-                if not self.is_robot[a]:
-                    a, b = b, a
-                self.hit_time = float(d.time)
-                self.hit_geoms = (m.geom(a).name or f"geom {a}", m.geom(b).name or f"geom {b}")
+            for k, pads in enumerate(self.pad_sets):
+                touch = (np.isin(g[:, 0], pads) & self.is_object[g[:, 1]]) | (
+                    np.isin(g[:, 1], pads) & self.is_object[g[:, 0]]
+                )
+                if touch.any():
+                    self.pad_seen[k] = t
+            if self.drop_time is None and t - self.pad_seen.min() > self.cfg.pad_loss_time:
+                self.drop_time = t
+                self.drop_why = "left the finger pads"
         if self.drop_time is None:
             if self.grasp_rel is not None:
                 if np.linalg.norm(self.object_in_tcp() - self.grasp_rel) > self.cfg.slip_tol:
-                    self.drop_time = float(d.time)
+                    self.drop_time = t
+                    self.drop_why = "slipped in the grasp"
             elif (
                 self.release_z is not None
                 and d.qpos[self.oq + 2] < self.release_z - self.cfg.fall_tol
             ):
-                self.drop_time = float(d.time)
+                self.drop_time = t
+                self.drop_why = "fell after the release"
         if self.recorder is not None:
             self.recorder.tick(d)
+
+    def _judge_contacts(self, t: float) -> None:
+        d, m = self.data, self.model
+        state = self.state
+        if state == ContactState.HOLDING and self.spots:
+            xy = d.qpos[self.oq : self.oq + 2]
+            if min(float(np.linalg.norm(xy - s)) for s in self.spots) <= self.cfg.lift_radius:
+                state = ContactState.HOLDING_ON_TABLE
+        for v in self.policy.violations(d, state, max_dist=-self.cfg.contact_tol):
+            if v.rule in self.first:
+                continue
+            n1 = m.geom(v.geom1).name or f"geom {v.geom1}"
+            n2 = m.geom(v.geom2).name or f"geom {v.geom2}"
+            self.first[v.rule] = {
+                "rule": v.rule,
+                "time": t,
+                "geom1": n1,
+                "geom2": n2,
+                "depth": max(0.0, -v.dist),
+            }
+            if v.rule in ("robot-table", "robot-clutter") and self.hit_time is None:
+                self.hit_time = t
+                self.hit_geoms = (n1, n2)
 
     def run_for(self, seconds: float) -> None:
         for _ in range(int(round(seconds / self.dt))):
@@ -409,6 +473,9 @@ class _Runner:
 
     def grasp(self, width: float) -> None:
         d, cfg = self.data, self.cfg
+        self.state = ContactState.HOLDING
+        nxt = self.placements[min(self.n_released, len(self.placements) - 1)]
+        self.spots = [d.qpos[self.oq : self.oq + 2].copy(), nxt[:2].copy()]
         start = float(d.ctrl[self.finger_act])
         target = max(0.0, width / 2 - cfg.grasp_squeeze)
         n = max(1, int(round(cfg.close_time / self.dt)))
@@ -423,17 +490,27 @@ class _Runner:
             self.step()
         self.grasp_rel = self.object_in_tcp()
         self.release_z = None
+        self.carrying = True
+        self.pad_seen[:] = float(d.time)
 
     def release(self, width: float | None) -> None:
         self.grasp_rel = None
+        self.carrying = False
         self.release_z = float(self.data.qpos[self.oq + 2])
         opening = robot.MAX_OPENING if width is None else float(width)
         self.data.ctrl[self.finger_act] = min(max(opening / 2, 0.0), robot.FINGER_MAX)
         self.run_for(self.cfg.release_time)
+        self.state = ContactState.FREE
+        self.spots = []
+        self.n_released += 1
 
 
 def execute_plan(
-    plan: Plan, problem: Problem, config: ExecConfig = ExecConfig(), video: str | Path | None = None
+    plan: Plan,
+    problem: Problem,
+    config: ExecConfig = ExecConfig(),
+    video: str | Path | None = None,
+    scene=None,
 ) -> ExecResult:
     """Run a plan in MuJoCo physics and measure where the object ends up.
 
@@ -444,8 +521,8 @@ def execute_plan(
     waits ``release_time``. The object is held by contact friction only.
 
     Success iff the object ends within ``config.pos_tol`` (1 cm) and ``config.rot_tol``
-    (10 deg) of the goal pose, after ``final_settle`` seconds, and no robot geom ever touched the
-    table or clutter.
+    (10 deg) of the goal pose, after ``final_settle`` seconds, no contact counted by the contact
+    policy ever happened (see the module docstring) and the object was never dropped.
 
     Args:
         plan: the plan (``no_solution`` plans fail at once).
@@ -456,6 +533,8 @@ def execute_plan(
             installed, else a folder (the path without its suffix) of PNG keyframes: the start,
             one after each step, the end. Rendering needs ``MUJOCO_GL`` set before ``mujoco``
             is imported (osmesa on CPU machines).
+        scene: the problem's :class:`~mjx_reorient.world.scene.Scene`, if already built (its
+            model is copied, never modified).
 
     Returns:
         An :class:`ExecResult`.
@@ -482,8 +561,10 @@ def execute_plan(
             sim_time=0.0,
             wall_time=time.perf_counter() - t0,
             reason=why,
+            failed_rules=["no-solution"],
         )
-    run = _Runner(problem, config, video)
+    placements = [*plan.reorientation_poses, problem.goal_pose]
+    run = _Runner(problem, config, video, placements, scene)
     unconverged: list[int] = []
     try:
         if run.recorder is not None:
@@ -504,21 +585,24 @@ def execute_plan(
     dp, dr = pose_error(pose, problem.goal_pose)
     hit = run.hit_time is not None
     at_goal = dp <= config.pos_tol and dr <= config.rot_tol
-    reasons = []
-    if hit:
-        reasons.append(
-            f"robot geom '{run.hit_geoms[0]}' touched '{run.hit_geoms[1]}' at t = {run.hit_time:.3f} s"
-        )
+    events = sorted(run.first.values(), key=lambda v: v["time"])
+    failed = [v["rule"] for v in events]
+    reasons = [
+        f"{v['rule']}: '{v['geom1']}' touched '{v['geom2']}' at t = {v['time']:.3f} s "
+        f"({v['depth'] * 1000:.1f} mm deep)"
+        for v in events
+    ]
     if run.drop_time is not None:
-        reasons.append(f"the object was dropped at t = {run.drop_time:.3f} s")
+        failed.append("dropped")
+        reasons.append(f"the object {run.drop_why} at t = {run.drop_time:.3f} s (dropped)")
     if not at_goal:
+        failed.append("not-at-goal")
         reasons.append(
             f"the object ended {dp * 1000:.1f} mm / {math.degrees(dr):.1f} deg from the goal "
             f"(tolerance {config.pos_tol * 1000:.0f} mm / {math.degrees(config.rot_tol):.0f} deg)"
         )
-    success = at_goal and not hit
     return ExecResult(
-        success=success,
+        success=not failed,
         final_pose=pose,
         pos_err=dp,
         rot_err=dr,
@@ -532,6 +616,8 @@ def execute_plan(
         reason="; ".join(reasons) if reasons else "success",
         max_tracking_err=run.max_track,
         unconverged_moves=unconverged,
+        failed_rules=failed,
+        violations=events,
         video=run.recorder.output if run.recorder is not None else None,
     )
 
