@@ -157,7 +157,7 @@ def _extensions():
     import importlib
 
     regs = []
-    for name in ("mjx_reorient.cli.plan", "mjx_reorient.cli.labels"):
+    for name in ("mjx_reorient.cli.plan", "mjx_reorient.cli.labels", "mjx_reorient.cli.train"):
         try:
             mod = importlib.import_module(name)
         except ModuleNotFoundError as e:

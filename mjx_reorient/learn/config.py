@@ -50,10 +50,11 @@ class PCEConfig:
     val_fraction: float = 0.1
     """Share of the training set held back for validation (the last samples after a seeded
     shuffle); 0 disables it."""
-    feasible_threshold: float = 10.0
-    """A segment counts as feasible when its predicted cost ``m_hat < feasible_threshold``; the
-    labels are ``m = 0.1 * path_len`` (a few units) for a plan and 20 for a failure, so 10 is the
-    midpoint between failure and a zero-length plan."""
+    feasible_threshold: float = 15.0
+    """A segment counts as feasible when its predicted cost ``m_hat < feasible_threshold``. Labels
+    are ``m = 0.1 * path_len`` for a plan (median about 6, 95th percentile about 11, rarely above
+    15 on the random-pose labels) and 20 for a failure; 15 sits between almost all plans and the
+    failure cost. Stored in the exported model so the solver uses the same threshold."""
     ckpt_every: int = 50
     """Checkpoint every this many epochs (and at the end)."""
     log_every: int = 5
