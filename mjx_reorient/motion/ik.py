@@ -161,7 +161,9 @@ class _Context:
 
     def mink_objects(self):
         if self._mink is None:
-            import mink
+            from mjx_reorient.lazy import import_mink
+
+            mink = import_mink()
 
             conf = mink.Configuration(self.model, self.q0.copy())
             task = mink.FrameTask(

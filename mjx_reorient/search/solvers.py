@@ -17,13 +17,23 @@ import numpy as np
 from mjx_reorient.errors import InvalidConfig
 from mjx_reorient.geometry import pose_to_matrix
 from mjx_reorient.motion import grasps as grasplib
+from mjx_reorient.motion.grasp_filter import PoseFilter
 from mjx_reorient.motion.plan import Plan
 from mjx_reorient.motion.planning import PlannerConfig
 from mjx_reorient.motion.sequence import SequenceConfig, Sequencer
+from mjx_reorient.search.chains import PriorityConfig
 from mjx_reorient.world.placements import candidate_poses
 from mjx_reorient.world.problem import Problem
 
-__all__ = ["SolverConfig", "SOLVERS", "solve", "solve_es", "GraspTable"]
+__all__ = [
+    "SolverConfig",
+    "SOLVERS",
+    "LEARNED",
+    "FAILURE_KINDS",
+    "solve",
+    "solve_es",
+    "GraspTable",
+]
 
 
 @dataclass(frozen=True)
@@ -33,7 +43,8 @@ class SolverConfig:
     budget: float = 60.0
     """Wall-clock budget in [s]; the solver returns its best plan when it runs out."""
     max_grasps: int = 6
-    """Grasps tried per object pose (the best by quality among the collision-free ones)."""
+    """Grasps tried per pair of poses: the best by quality among those collision-free and
+    reachable at both (after every filter; mutually apart)."""
     m: int = 5
     """Stable normals sampled for the candidate set (the paper's m)."""
     n: int = 6
@@ -46,6 +57,8 @@ class SolverConfig:
     """Seed of the planners and the candidate sampling."""
     sequence: SequenceConfig = field(default_factory=SequenceConfig)
     """Approach, lift and retreat distances; its planner settings are replaced by the fields above."""
+    priority: PriorityConfig = field(default_factory=PriorityConfig)
+    """Settings of the PCE/RPP-prioritized solvers (``anytime``, ``esce``); ES ignores them."""
 
     def __post_init__(self):
         if not (np.isfinite(self.budget) and self.budget > 0):
@@ -58,47 +71,94 @@ class SolverConfig:
             raise InvalidConfig(f"seed must be >= 0, got {self.seed}")
 
 
+FAILURE_KINDS = (
+    "no_grasp_at_start",
+    "no_grasp_at_goal",
+    "no_grasp_at_candidate",
+    "no_shared_grasp",
+    "ik_unreachable",
+    "planning_failed",
+    "budget_exhausted",
+)
+"""Names of the failure kinds counted in ``plan.stats["failures_by_kind"]``:
+
+* ``no_grasp_at_start`` / ``no_grasp_at_goal``: no grasp whose hand is collision-free (table,
+  clutter, object, along the approach) at that pose (nothing else can be tried);
+* ``no_grasp_at_candidate``: the same at a reorientation candidate (per candidate);
+* ``no_shared_grasp``: free grasps exist at both poses of a transfer (start and goal, start and
+  candidate k, or k and goal) but none is free at both;
+* ``ik_unreachable``: shared free grasps exist but none has a collision-free IK solution at both;
+* ``planning_failed``: a sequence was tried and a straight move, IK of a set-down or a transit
+  failed (per sequence; the detailed reasons are in ``stats["failures"]``);
+* ``budget_exhausted``: the time budget ran out before every candidate was tried.
+"""
+
+
 class GraspTable:
     """The object's grasps and, per object pose, which of them are usable there.
 
+    Collision filtering is :class:`~mjx_reorient.motion.grasp_filter.PoseFilter` (every grasp of
+    the object, filtered at the pose, no cap before the filters); reachability is the
+    sequencer's own collision-free IK, so a grasp found reachable here is the one a pick uses.
+
     Args:
-        sequencer: provides the scene.
+        sequencer: provides the scene and the IK.
         max_width: widest usable grasp in [m].
+        config: grasp settings; default: :class:`GraspConfig` with a hand margin 1 mm above
+            the planner's collision padding.
     """
 
-    def __init__(self, sequencer: Sequencer, max_width: float):
+    def __init__(
+        self, sequencer: Sequencer, max_width: float, config: grasplib.GraspConfig | None = None
+    ):
         self.sequencer = sequencer
         problem = sequencer.problem
         # The hand filter's margin exceeds the planner's collision padding, so a grasp it keeps
         # is not rejected again by the padded IK validity check.
-        self.config = grasplib.GraspConfig(hand_margin=sequencer.checker.padding + 0.001)
-        self.grasps = grasplib.AntipodalGraspPlanner(self.config).object_grasps(problem.obj)
+        self.config = config or grasplib.GraspConfig(hand_margin=sequencer.checker.padding + 0.001)
+        self.filter = PoseFilter(
+            problem, config=self.config, scene=sequencer.scene, padding=sequencer.checker.padding
+        )
+        self.grasps = self.filter.grasps
         self.usable = np.asarray(self.grasps.width) <= max_width
         self._masks: dict = {}
 
     def mask(self, key, pose: np.ndarray) -> np.ndarray:
         """(G,) bool: grasps whose hand is collision-free with the object at ``pose``."""
+        return self._entry(key, pose)[0]
+
+    def _entry(self, key, pose):
         if key not in self._masks:
-            posed = grasplib.posed_grasps(
-                self.sequencer.problem, self.sequencer.problem.obj, pose, self.grasps, self.config
-            )
-            ok = np.zeros(len(self.grasps.width), dtype=bool)
-            ok[np.asarray(posed.index, dtype=int)] = True
-            self._masks[key] = ok & self.usable
+            m, q = self.filter.free(pose)
+            self._masks[key] = (m & self.usable, q, np.asarray(pose, dtype=float))
         return self._masks[key]
 
-    def top(self, mask: np.ndarray, k: int, poses=()) -> list[int]:
-        """Indices of the ``k`` best grasps (by quality) where ``mask`` holds and that are
-        kinematically reachable (collision-free IK) with the object at each of ``poses``."""
-        idx = np.flatnonzero(mask)
-        order = np.argsort(-np.asarray(self.grasps.quality)[idx], kind="stable")
-        out = []
-        for g in idx[order]:
-            if all(self.sequencer.reachable(p, self.world(int(g), p)) for p in poses):
-                out.append(int(g))
-                if len(out) == k:
-                    break
-        return out
+    def top(self, keys, k: int) -> tuple[list[int], str | None]:
+        """The ``k`` best grasps free at every pose of ``keys`` (mask keys, poses registered by
+        :meth:`mask`) and reachable by collision-free IK at each; ranked by the product of the
+        per-pose qualities; mutually apart (the filter's NMS).
+
+        Returns:
+            The grasp rows, and None or the failure kind when the list is empty
+            (``"no_shared_grasp"`` or ``"ik_unreachable"``).
+        """
+        entries = [self._masks[key] for key in keys]
+        mask = np.logical_and.reduce([e[0] for e in entries])
+        if not mask.any():
+            return [], "no_shared_grasp"
+        base = np.maximum(np.asarray(self.grasps.quality), 1e-12)
+        rank = base * np.prod([e[1] / base for e in entries], axis=0)
+        poses = [e[2] for e in entries]
+
+        def reach(pose, rows):
+            return np.array(
+                [self.sequencer.reachable(pose, self.world(int(g), pose)) for g in rows]
+            )
+
+        rows = self.filter.select(poses[0], mask, rank, k, poses=tuple(poses[1:]), reach_fn=reach)
+        if rows.size == 0:
+            return [], "ik_unreachable"
+        return [int(g) for g in rows], None
 
     def world(self, g: int, pose: np.ndarray) -> np.ndarray:
         """(4, 4) world tcp transform of grasp ``g`` with the object at ``pose``."""
@@ -108,8 +168,40 @@ class GraspTable:
         return float(self.grasps.width[g])
 
 
+def _no_solution(problem: Problem, reason: str, elapsed: float, stats: dict) -> Plan:
+    return Plan(
+        status="no_solution",
+        start_pose=problem.start_pose,
+        goal_pose=problem.goal_pose,
+        reason=reason,
+        time_s=elapsed,
+        solver="es",
+        stats=stats,
+    )
+
+
+def _describe(kinds: dict[str, int], detail: dict[str, int]) -> str:
+    """One line naming the failure kinds, most frequent first."""
+    words = {
+        "no_grasp_at_candidate": "reorientation candidates without a free grasp",
+        "no_shared_grasp": "pose pairs sharing no free grasp",
+        "ik_unreachable": "pose pairs whose shared grasps have no collision-free IK",
+        "planning_failed": "sequences failed in planning",
+        "budget_exhausted": "time budget exhausted",
+    }
+    parts = [f"{n} {words.get(k, k)}" for k, n in sorted(kinds.items(), key=lambda kv: -kv[1])]
+    if detail:
+        top = sorted(detail.items(), key=lambda kv: -kv[1])[:2]
+        parts.append("most often: " + "; ".join(f"{v}x {k}" for k, v in top))
+    return ", ".join(parts)
+
+
 def solve_es(problem: Problem, config: SolverConfig = SolverConfig()) -> Plan:
-    """The Exhaustive Solver: every candidate pose and grasp pair, real planning, minimum cost."""
+    """The Exhaustive Solver: every candidate pose and grasp pair, real planning, minimum cost.
+
+    A plan without a solution names why in ``reason`` and counts every failure by kind in
+    ``stats["failures_by_kind"]`` (see :data:`FAILURE_KINDS`).
+    """
     t0 = time.perf_counter()
     seq_cfg = replace(
         config.sequence,
@@ -131,27 +223,73 @@ def solve_es(problem: Problem, config: SolverConfig = SolverConfig()) -> Plan:
     goal_k = len(cands) - 1
     m_start = table.mask("start", problem.start_pose)
     m_goal = table.mask(goal_k, problem.goal_pose)
+    kinds: dict[str, int] = {}
+    stats = {
+        "n_candidates": len(cands),
+        "n_grasps": int(len(table.grasps.width)),
+        "n_usable_at_start": int(m_start.sum()),
+        "n_usable_at_goal": int(m_goal.sum()),
+    }
+    if not m_start.any() or not m_goal.any():
+        where = [w for w, m in (("start", m_start), ("goal", m_goal)) if not m.any()]
+        for w in where:
+            kinds[f"no_grasp_at_{w}"] = 1
+        stats.update(
+            n_sequences=0,
+            n_segments=0,
+            n_transits=0,
+            budget_exhausted=False,
+            failures={},
+            candidate_costs=[None] * len(cands),
+            candidate_done=[True] * len(cands),
+        )
+        stats["failures_by_kind"] = kinds
+        reason = (
+            f"no collision-free grasp at the {' and '.join(where)} pose"
+            f"{'s' if len(where) > 1 else ''} ({len(table.grasps.width)} grasps of the object "
+            "checked; 0 sequences tried)"
+        )
+        return _no_solution(problem, reason, time.perf_counter() - t0, stats)
     best = None
     anytime: list[list[float]] = []
     first = None
     n_seq = 0
     reasons: dict[str, int] = {}
+    no_grasp_at: list[int] = []
     # Per candidate: best real cost found (None: none feasible) and whether all its pairs were tried.
     cand_cost: list = [None] * len(cands)
     cand_done = [False] * len(cands)
     out_of_time = False
+    n_visited = 0
+
+    def count(kind: str) -> None:
+        kinds[kind] = kinds.get(kind, 0) + 1
+
     order = [goal_k] + list(range(goal_k))  # the direct sequence first
     for k in order:
-        if out_of_time:
+        if out_of_time or time.perf_counter() - t0 > config.budget:
+            out_of_time = True
             break
+        n_visited += 1
         pose = cands[k]
-        m_pose = m_goal if k == goal_k else table.mask(k, pose)
-        g0s = table.top(m_start & m_pose, config.max_grasps, (problem.start_pose, pose))
-        gis = (
-            [None]
-            if k == goal_k
-            else table.top(m_pose & m_goal, config.max_grasps, (pose, problem.goal_pose))
-        )
+        if k != goal_k and not table.mask(k, pose).any():
+            count("no_grasp_at_candidate")
+            no_grasp_at.append(int(k))
+            cand_done[k] = True
+            continue
+        g0s, why = table.top(("start", k), config.max_grasps)
+        if why:
+            count(why)
+            cand_done[k] = True
+            continue
+        if k == goal_k:
+            gis = [None]
+        else:
+            gis, why = table.top((k, goal_k), config.max_grasps)
+            if why:
+                count(why)
+                cand_done[k] = True
+                continue
         for g0 in g0s:
             for gi in gis:
                 if time.perf_counter() - t0 > config.budget:
@@ -181,44 +319,34 @@ def solve_es(problem: Problem, config: SolverConfig = SolverConfig()) -> Plan:
                         first = now if first is None else first
                         anytime.append([now, res.cost])
                 else:
+                    count("planning_failed")
                     reasons[res.reason] = reasons.get(res.reason, 0) + 1
             if out_of_time:
                 break
         cand_done[k] = not out_of_time
+    if out_of_time:
+        count("budget_exhausted")
     elapsed = time.perf_counter() - t0
-    stats = {
-        "n_candidates": len(cands),
-        "n_grasps": int(len(table.grasps.width)),
-        "n_usable_at_start": int(m_start.sum()),
-        "n_usable_at_goal": int(m_goal.sum()),
-        "n_sequences": n_seq,
-        "n_segments": sq.n_segments_planned,
-        "n_transits": sq.n_transits,
-        "budget_exhausted": out_of_time,
-        "failures": reasons,
-        "candidate_costs": cand_cost,
-        "candidate_done": cand_done,
-    }
+    stats.update(
+        n_sequences=n_seq,
+        n_segments=sq.n_segments_planned,
+        n_transits=sq.n_transits,
+        n_candidates_visited=n_visited,
+        budget_exhausted=out_of_time,
+        failures=reasons,
+        failures_by_kind=kinds,
+        candidates_without_grasp=no_grasp_at,
+        candidate_costs=cand_cost,
+        candidate_done=cand_done,
+    )
     if best is None:
         why = (
             "time budget exhausted before any feasible sequence"
             if out_of_time
             else "no feasible sequence"
         )
-        detail = ", ".join(
-            f"{v}x {k}" for k, v in sorted(reasons.items(), key=lambda kv: -kv[1])[:3]
-        )
-        if not n_seq:
-            detail = "no collision-free grasp at the start and goal poses"
-        return Plan(
-            status="no_solution",
-            start_pose=problem.start_pose,
-            goal_pose=problem.goal_pose,
-            reason=f"{why} ({n_seq} sequences tried{': ' + detail if detail else ''})",
-            time_s=elapsed,
-            solver="es",
-            stats=stats,
-        )
+        reason = f"{why} ({n_seq} sequences tried; {_describe(kinds, reasons)})"
+        return _no_solution(problem, reason, elapsed, stats)
     stats["segment_costs"] = best.segment_costs
     return Plan(
         status="solved",
@@ -235,12 +363,47 @@ def solve_es(problem: Problem, config: SolverConfig = SolverConfig()) -> Plan:
     )
 
 
-SOLVERS = {"es": solve_es}
-"""Solvers by name."""
+def _solve_anytime(problem: Problem, config: SolverConfig = SolverConfig(), **kw) -> Plan:
+    from mjx_reorient.search.anytime import solve_anytime
+
+    return solve_anytime(problem, config, **kw)
 
 
-def solve(problem: Problem, name: str = "es", config: SolverConfig = SolverConfig()) -> Plan:
-    """Run the solver ``name`` (see :data:`SOLVERS`)."""
+def _solve_esce(problem: Problem, config: SolverConfig = SolverConfig(), **kw) -> Plan:
+    from mjx_reorient.search.esce import solve_esce
+
+    return solve_esce(problem, config, **kw)
+
+
+SOLVERS = {"anytime": _solve_anytime, "es": solve_es, "esce": _solve_esce}
+"""Solvers by name (``anytime`` and ``esce`` need a model; imported when first used)."""
+
+LEARNED = ("anytime", "esce")
+"""The solvers that use the learned model (PCE, RPP)."""
+
+
+def solve(
+    problem: Problem,
+    name: str = "es",
+    config: SolverConfig = SolverConfig(),
+    model=None,
+    on_improvement=None,
+) -> Plan:
+    """Run the solver ``name`` (see :data:`SOLVERS`).
+
+    Args:
+        problem: the problem.
+        name: the solver.
+        config: its settings.
+        model: the learned model (``learn.infer.ReorientModel``) for ``anytime`` / ``esce``;
+            None loads ``models/default/`` of the repository.
+        on_improvement: called with each better :class:`Plan` as soon as it is found.
+    """
     if name not in SOLVERS:
         raise InvalidConfig(f"solver {name!r} is unknown; valid solvers: {sorted(SOLVERS)}")
-    return SOLVERS[name](problem, config)
+    if name in LEARNED:
+        return SOLVERS[name](problem, config, model=model, on_improvement=on_improvement)
+    plan = SOLVERS[name](problem, config)
+    if on_improvement is not None and plan.status == "solved":
+        on_improvement(plan)
+    return plan

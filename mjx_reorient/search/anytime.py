@@ -1,0 +1,305 @@
+"""The anytime prioritized solver (the paper's Sec. III), with multi-step chains beyond it.
+
+Order of work, all inside the wall-clock budget ``config.budget`` measured from the call:
+
+1. *Setup*: the scene's sequencer, the object's grasps, the candidate poses
+   (:func:`~mjx_reorient.world.placements.candidate_poses`, goal last) and the RPP's Q-value of
+   each (``model.rpp_q``).
+2. *First pass* (a feasible plan early): candidates in decreasing Q; for each, its single-step
+   grasp pairs (the direct sequence for the goal row) are priced with ONE batched PCE call and the
+   ``tries_per_candidate`` cheapest that no segment is predicted (``>= fail_threshold``) or known
+   to fail are planned for real, then the next candidate. The first feasible plan ends the pass.
+3. *Improvement*: every chain not yet planned, cheapest estimate first, where a chain's estimate
+   is ``10 * sum(m)`` over its segments, ``m`` the real cost of a segment already planned (its
+   failure makes the chain infeasible) and the PCE's prediction otherwise. **Pruning rule**: once
+   a plan of real cost ``C`` exists, a chain whose estimate is at least ``(1 + prune_slack) * C``
+   is not planned (the PCE says it will not beat ``C``; real costs of shared segments only sharpen
+   the estimate). The search ends when no chain is left or the budget runs out.
+4. *Multi-step* (``max_depth >= 2``): if the first pass found no plan, chains through two (up to
+   ``max_depth``) distinct intermediate candidates are priced and join the improvement queue, so
+   they are planned when the PCE (and the real failures so far) rank them above the remaining
+   single-step chains.
+
+The budget is checked before every segment that is not planned yet and each OMPL call gets at most
+the remaining time, so the solver overruns it by at most one IK / straight-move computation.
+``KeyboardInterrupt`` (Ctrl-C) ends the search with the best plan so far. Each improvement is
+recorded in the plan's ``anytime`` trace ``[t_s, cost]`` and handed to ``on_improvement(plan)``.
+"""
+
+from __future__ import annotations
+
+import itertools
+import time
+from dataclasses import replace
+
+import numpy as np
+
+from mjx_reorient.motion.plan import Plan
+from mjx_reorient.motion.planning import PlannerConfig
+from mjx_reorient.motion.sequence import Sequencer
+from mjx_reorient.search.chains import ChainBook, OutOfTime, top_grasps
+from mjx_reorient.search.model import get_model
+from mjx_reorient.search.solvers import GraspTable, SolverConfig
+from mjx_reorient.world.placements import candidate_poses
+from mjx_reorient.world.problem import Problem
+
+__all__ = ["Search", "solve_anytime"]
+
+
+class Search:
+    """What the prioritized solvers share: setup, the chain book, the best plan and its trace.
+
+    Args:
+        problem: the problem.
+        config: solver settings.
+        model: the learned model (see :func:`~mjx_reorient.search.model.get_model`).
+        name: solver name written into the plans.
+        on_improvement: called with each better plan.
+    """
+
+    def __init__(self, problem: Problem, config: SolverConfig, model, name: str, on_improvement):
+        self.t0 = time.perf_counter()
+        self.deadline = self.t0 + config.budget
+        self.problem, self.config, self.name = problem, config, name
+        self.on_improvement = on_improvement
+        self.model = get_model(model)
+        t = time.perf_counter()
+        seq_cfg = replace(
+            config.sequence,
+            planner=PlannerConfig(
+                planner=config.planner, time_limit=config.transit_time_limit, seed=config.seed
+            ),
+        )
+        self.sq = Sequencer(problem, seq_cfg)
+        self.table = GraspTable(self.sq, seq_cfg.max_grasp_width)
+        self.cands = candidate_poses(
+            problem.obj,
+            problem.start_pose,
+            problem.goal_pose,
+            problem.table.height,
+            m=config.m,
+            n=config.n,
+            seed=config.seed,
+        )
+        self.goal_k = len(self.cands) - 1
+        self.book = ChainBook(self.sq, self.table, self.cands, self.model)
+        self.timing = {"setup_s": time.perf_counter() - t}
+        self.best = None
+        self.best_depth = None
+        self.first = None
+        self.trace: list[list[float]] = []
+        self.tried = np.zeros(0, bool)
+        self.n_planned = 0
+        self.reasons: dict[str, int] = {}
+        self.out_of_time = False
+        self.interrupted = False
+
+    # --------------------------------------------------------------- grasps
+
+    def mask(self, k) -> np.ndarray:
+        """(G,) usable grasps at candidate row ``k`` (or ``"start"``)."""
+        key = "start" if k == "start" else int(k)
+        return self.table.mask(key, self.book.pose(k))
+
+    def single_chains(self, k: int) -> list:
+        """Chains of candidate row ``k``: the direct sequence's grasps for the goal row, else the
+        grasp pairs ``(g_0, g_I)`` of a single reorientation at ``k``."""
+        n = self.config.priority.grasps_per_pose
+        m0, mk = self.mask("start"), self.mask(k)
+        g0s = top_grasps(self.table, m0 & mk, n)
+        if k == self.goal_k:
+            return [((), (g0,)) for g0 in g0s]
+        gis = top_grasps(self.table, mk & self.mask(self.goal_k), n)
+        return [((k,), (g0, gi)) for g0 in g0s for gi in gis]
+
+    def multi_chains(self, depth: int, order: np.ndarray) -> list:
+        """Chains through ``depth`` distinct non-goal candidates of ``order``, with the
+        ``multi_grasps`` best grasps usable on both sides of each placement."""
+        n = self.config.priority.multi_grasps
+        rows = [int(k) for k in order if k != self.goal_k]
+        out = []
+        for ks in itertools.permutations(rows, depth):
+            path = ["start", *ks, self.goal_k]
+            sets = [
+                top_grasps(self.table, self.mask(a) & self.mask(b), n)
+                for a, b in itertools.pairwise(path)
+            ]
+            if all(len(s) for s in sets):
+                out += [(ks, gs) for gs in itertools.product(*sets)]
+        return out
+
+    def chains_by_candidate(self) -> dict[int, np.ndarray]:
+        """Indices of the single-step (and direct) chains in the book, by candidate row."""
+        out: dict[int, list[int]] = {}
+        for c, (ks, _) in enumerate(self.book.chains):
+            if len(ks) <= 1:
+                out.setdefault(ks[0] if ks else self.goal_k, []).append(c)
+        return {k: np.asarray(v, int) for k, v in out.items()}
+
+    def add(self, chains) -> None:
+        self.book.add(chains)
+        self.tried = np.concatenate([self.tried, np.zeros(len(chains), bool)])
+
+    # ------------------------------------------------------------- planning
+
+    def try_chain(self, c: int) -> bool:
+        """Plan chain ``c`` for real; record an improvement. Raises OutOfTime."""
+        self.tried[c] = True
+        res = self.book.plan(c, self.deadline)
+        self.n_planned += 1
+        if not res.success:
+            self.reasons[res.reason] = self.reasons.get(res.reason, 0) + 1
+            return False
+        if self.best is None or res.cost < self.best.cost:
+            self.best = res
+            self.best_depth = self.book.depth(c)
+            now = time.perf_counter() - self.t0
+            self.first = now if self.first is None else self.first
+            self.trace.append([now, res.cost])
+            if self.on_improvement is not None:
+                self.on_improvement(self.plan())
+        return True
+
+    def plan(self) -> Plan:
+        """The best plan so far (``no_solution`` when there is none)."""
+        elapsed = time.perf_counter() - self.t0
+        b = self.book
+        stats = {
+            "n_candidates": len(self.cands),
+            "n_grasps": int(len(self.table.grasps.width)),
+            "n_chains": len(b.chains),
+            "n_sequences": self.n_planned,
+            "n_segments": self.sq.n_segments_planned,
+            "n_transits": self.sq.n_transits,
+            "n_pce_calls": b.n_pce_calls,
+            "pce_s": b.pce_time,
+            "budget_exhausted": self.out_of_time,
+            "interrupted": self.interrupted,
+            "failures": dict(self.reasons),
+            **self.timing,
+        }
+        common = dict(
+            start_pose=self.problem.start_pose,
+            goal_pose=self.problem.goal_pose,
+            time_s=elapsed,
+            solver=self.name,
+            stats=stats,
+        )
+        if self.best is None:
+            why = (
+                "interrupted"
+                if self.interrupted
+                else "time budget exhausted before any feasible sequence"
+                if self.out_of_time
+                else "no feasible sequence"
+            )
+            detail = ", ".join(
+                f"{v}x {k}" for k, v in sorted(self.reasons.items(), key=lambda kv: -kv[1])[:3]
+            )
+            if not self.n_planned and not self.out_of_time:
+                detail = "no grasp usable at both ends of any candidate"
+            reason = f"{why} ({self.n_planned} sequences tried{': ' + detail if detail else ''})"
+            return Plan(status="no_solution", reason=reason, **common)
+        stats["segment_costs"] = self.best.segment_costs
+        stats["depth"] = self.best_depth
+        return Plan(
+            status="solved",
+            steps=tuple(self.best.steps),
+            reorientation_poses=self.best.reorientation_poses,
+            cost=self.best.cost,
+            first_solution_s=self.first,
+            anytime=np.asarray(self.trace),
+            **common,
+        )
+
+    def candidate_order(self) -> np.ndarray:
+        """(K,) candidate rows by decreasing RPP Q-value; for a model without an RPP network,
+        by increasing least PCE-predicted cost of their chains (all priced in one call)."""
+        t = time.perf_counter()
+        if getattr(self.model, "has_rpp", True):
+            q = np.asarray(self.model.rpp_q(self.problem, self.cands), float)
+            order = np.argsort(-q.reshape(len(self.cands)), kind="stable")
+            self.timing["order"] = "rpp"
+        else:
+            first = len(self.book.chains)
+            self.add([c for k in range(len(self.cands)) for c in self.single_chains(k)])
+            est, _ = self.book.estimates()
+            best = np.full(len(self.cands), np.inf)
+            for c in range(first, len(self.book.chains)):
+                ks = self.book.chains[c][0]
+                k = ks[0] if ks else self.goal_k
+                best[k] = min(best[k], est[c])
+            order = np.argsort(best, kind="stable")
+            self.timing["order"] = "pce"
+        self.timing["order_s"] = time.perf_counter() - t
+        return order
+
+    def next_chain(self, prune_slack: float | None) -> int | None:
+        """The untried chain of least estimate that may still succeed (and, with a best plan and
+        ``prune_slack`` given, is not pruned), or None."""
+        est, _ = self.book.estimates()
+        ok = ~self.tried & np.isfinite(est)
+        if self.best is not None and prune_slack is not None:
+            ok &= est < (1.0 + prune_slack) * self.best.cost
+        if not ok.any():
+            return None
+        return int(np.flatnonzero(ok)[np.argmin(est[ok])])
+
+
+def solve_anytime(
+    problem: Problem, config: SolverConfig | None = None, model=None, on_improvement=None
+) -> Plan:
+    """The anytime prioritized solver (module docstring); returns the best plan found.
+
+    Args:
+        problem: the problem.
+        config: settings; ``config.priority`` holds the prioritization's.
+        model: a ``learn.infer.ReorientModel``, a model directory, or None (``models/default/``).
+        on_improvement: called with each better :class:`Plan` as soon as it is found.
+
+    Raises:
+        InvalidModel: the model cannot be loaded.
+    """
+    config = config or SolverConfig()
+    s = Search(problem, config, model, "anytime", on_improvement)
+    pc = config.priority
+    try:
+        order = s.candidate_order()
+        # First pass: the RPP's order, a few PCE-cheapest pairs per candidate.
+        fail = pc.fail_threshold
+        if fail is None:
+            fail = float(getattr(s.model, "feasible_threshold", 15.0))
+        own_of = s.chains_by_candidate()
+        for k in order:
+            if int(k) not in own_of:
+                first = len(s.book.chains)
+                s.add(s.single_chains(int(k)))
+                own_of[int(k)] = np.arange(first, len(s.book.chains))
+            own = own_of[int(k)]
+            for _ in range(pc.tries_per_candidate):
+                est, maybe = s.book.estimates(fail)
+                ok = own[~s.tried[own] & maybe[own]]
+                if not len(ok):
+                    break
+                if s.try_chain(int(ok[np.argmin(est[ok])])):
+                    break
+            if s.best is not None:
+                break
+        s.timing["first_pass_s"] = time.perf_counter() - s.t0
+        reached = s.chains_by_candidate()
+        rest = [c for k in order if int(k) not in reached for c in s.single_chains(int(k))]
+        if rest:
+            s.add(rest)
+        if s.best is None:
+            for depth in range(2, pc.max_depth + 1):
+                s.add(s.multi_chains(depth, order[: pc.multi_candidates + 1]))
+        while True:
+            c = s.next_chain(pc.prune_slack)
+            if c is None:
+                break
+            s.try_chain(c)
+    except OutOfTime:
+        s.out_of_time = True
+    except KeyboardInterrupt:
+        s.interrupted = True
+    return s.plan()

@@ -1,0 +1,328 @@
+"""Reorientation chains: their segments, their PCE prices, and their real planning.
+
+A *chain* moves the object from the start pose ``P_0`` through ``d`` intermediate placements
+``P_1 .. P_d`` (candidate rows ``k_1 .. k_d``) to the goal ``P_{d+1}``, with grasps ``g_0 .. g_d``
+(``g_j`` holds the object from ``P_j`` to ``P_{j+1}``). ``d = 0`` is the direct sequence, ``d = 1``
+the paper's single reorientation, ``d >= 2`` the multi-step extension. Its ``2 (d + 1)`` segments
+alternate a free *pick* (``g_cur -> g_0`` first, then ``g_{j-1} -> g_j`` at ``P_j`` after the
+release) and a holding *place* (``g_j`` at ``P_j`` -> ``g_j`` at ``P_{j+1}``).
+
+:class:`ChainBook` keeps every distinct segment of the chains it is given once (keyed like
+:meth:`mjx_reorient.motion.sequence.Sequencer.sequence`, so the sequencer's segment cache is shared
+with ES), prices new segments with ONE batched PCE call, records the real cost of each segment
+once planned (``inf`` on failure), and gives every chain's current estimate: the sum over its
+segments of the real cost where known, else the PCE's prediction (the paper's ``m``).
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, replace
+
+import numpy as np
+
+from mjx_reorient.geometry import pose_to_matrix
+from mjx_reorient.motion.costs import FAIL_COST, plan_metric
+from mjx_reorient.motion.ik import tcp_pose
+from mjx_reorient.motion.plan import Step
+
+__all__ = ["PriorityConfig", "OutOfTime", "ChainResult", "ChainBook", "top_grasps"]
+
+
+@dataclass(frozen=True)
+class PriorityConfig:
+    """Settings of the prioritized solvers (anytime, ESCE) beyond :class:`SolverConfig`'s."""
+
+    grasps_per_pose: int = 10
+    """Grasps (best by quality, collision-free hand) per pose from which the single-step grasp
+    pairs are formed and priced; unreachable ones fail fast in IK and drop their chains."""
+    tries_per_candidate: int = 2
+    """Anytime, first pass: real plans tried per candidate (in Q order) before the next."""
+    fail_threshold: float | None = None
+    """A segment predicted at or above this ``m`` counts as predicted to fail (first pass);
+    None: the model's ``feasible_threshold`` (15 if it has none)."""
+    prune_slack: float = 0.1
+    """After the first plan, a chain is pruned when its estimate (real ``m`` of its planned
+    segments plus the PCE's ``m`` of the rest, times 10) is at least ``(1 + prune_slack)``
+    times the best real cost: it is not expected to beat it."""
+    max_depth: int = 2
+    """Most intermediate poses of a chain (1 = the paper; 2 = two placements)."""
+    multi_grasps: int = 3
+    """Grasps per placement used for chains of two or more intermediate poses."""
+    multi_candidates: int = 12
+    """Chains of two or more intermediate poses use the best this many candidates by Q."""
+
+    def __post_init__(self):
+        from mjx_reorient.errors import InvalidConfig
+
+        for name in ("grasps_per_pose", "tries_per_candidate", "multi_grasps", "multi_candidates"):
+            if getattr(self, name) < 1:
+                raise InvalidConfig(f"{name} must be >= 1, got {getattr(self, name)}")
+        if not 0 <= self.max_depth <= 3:
+            raise InvalidConfig(f"max_depth must be in 0..3, got {self.max_depth}")
+        if not self.prune_slack >= 0:
+            raise InvalidConfig(f"prune_slack must be >= 0, got {self.prune_slack}")
+
+
+class OutOfTime(Exception):
+    """The deadline passed before the next segment could be planned (internal to the solvers)."""
+
+
+@dataclass
+class ChainResult:
+    """The real planning of one chain.
+
+    Attributes:
+        success: every segment succeeded.
+        cost: the plan metric ``10 * sum(m)`` (failed or unplanned segments count 20).
+        segment_costs: the paper's ``m`` of each of the ``2 (d + 1)`` segments.
+        steps: the plan steps (empty on failure).
+        reorientation_poses: (d, 7) intermediate placements.
+        reason: the first failure ("" on success).
+    """
+
+    success: bool
+    cost: float
+    segment_costs: list[float]
+    steps: list[Step]
+    reorientation_poses: np.ndarray
+    reason: str = ""
+
+
+def top_grasps(table, mask: np.ndarray, k: int) -> np.ndarray:
+    """Indices of the ``k`` best grasps by quality where ``mask`` holds (no IK check)."""
+    idx = np.flatnonzero(mask)
+    order = np.argsort(-np.asarray(table.grasps.quality)[idx], kind="stable")
+    return idx[order][:k]
+
+
+class ChainBook:
+    """The chains a solver considers, their segments, predicted and real costs.
+
+    Args:
+        sequencer: plans the segments (:class:`~mjx_reorient.motion.sequence.Sequencer`).
+        table: the grasp table (:class:`~mjx_reorient.search.solvers.GraspTable`).
+        candidates: (K, 7) candidate poses, the goal last.
+        model: a ``ReorientModel`` (its ``pce`` and ``encoding`` are used), or None: then every
+            segment is predicted at 0 (estimates are the real costs known so far).
+    """
+
+    def __init__(self, sequencer, table, candidates: np.ndarray, model=None):
+        self.sq = sequencer
+        self.table = table
+        self.problem = sequencer.problem
+        self.candidates = np.asarray(candidates, float)
+        self.goal_k = len(self.candidates) - 1
+        self.model = model
+        self.extents = np.asarray(self.problem.obj.mesh.extents, float)
+        self.t_cur = tcp_pose(sequencer.scene, sequencer.q_start)
+        self._mats = {}
+        self._rows: dict = {}
+        self._seg_a: list[np.ndarray] = []
+        self._seg_b: list[np.ndarray] = []
+        self._seg_carry: list[float] = []
+        self.pred = np.zeros(0)
+        """(R,) PCE-predicted ``m`` of each segment row."""
+        self.real = np.zeros(0)
+        """(R,) real ``m`` of each planned row (``inf``: failed, ``nan``: not planned)."""
+        self.chains: list[tuple[tuple[int, ...], tuple[int, ...]]] = []
+        """Each chain as ``(intermediate candidate rows, grasps)``."""
+        self._chain_segs: list[list[int]] = []
+        self._segs_arr = np.zeros((0, 0), int)
+        self.n_pce_calls = 0
+        self.pce_time = 0.0
+
+    # ----------------------------------------------------------------- poses
+
+    def pose(self, k) -> np.ndarray:
+        """(7,) object pose of candidate row ``k`` (``"start"`` for the start pose)."""
+        return self.problem.start_pose if k == "start" else self.candidates[k]
+
+    def _mat(self, k) -> np.ndarray:
+        if k not in self._mats:
+            self._mats[k] = pose_to_matrix(self.pose(k))
+        return self._mats[k]
+
+    def _world(self, g: int, k) -> np.ndarray:
+        return self._mat(k) @ np.asarray(self.table.grasps.tcp[g])
+
+    # -------------------------------------------------------------- segments
+
+    def segment_keys(self, ks: tuple[int, ...], gs: tuple[int, ...]) -> list[tuple]:
+        """Cache keys of the chain's segments, in order (those of ``Sequencer.sequence`` for
+        ``d <= 1``)."""
+        path = ["start", *ks, self.goal_k]
+        keys = [("pick", gs[0]), ("place0", gs[0], path[1])]
+        for j in range(1, len(ks) + 1):
+            if j == 1:
+                keys.append(("pick-i", gs[0], path[1], gs[1]))
+            else:
+                keys.append(("pick-ij", path[j - 1], gs[j - 1], path[j], gs[j]))
+            if j == len(ks):
+                keys.append(("place-i", path[j], gs[j]))
+            else:
+                keys.append(("place-ij", path[j], gs[j], path[j + 1]))
+        return keys
+
+    def _segment_poses(self, ks, gs):
+        """(start tcp, goal tcp, carrying) of each segment, in the order of :meth:`segment_keys`."""
+        path = ["start", *ks, self.goal_k]
+        out = [(self.t_cur, self._world(gs[0], "start"), 0.0)]
+        out.append((self._world(gs[0], "start"), self._world(gs[0], path[1]), 1.0))
+        for j in range(1, len(ks) + 1):
+            out.append((self._world(gs[j - 1], path[j]), self._world(gs[j], path[j]), 0.0))
+            out.append((self._world(gs[j], path[j]), self._world(gs[j], path[j + 1]), 1.0))
+        return out
+
+    def add(self, chains) -> np.ndarray:
+        """Add chains ``[(ks, gs), ...]`` and price their new segments in one PCE call.
+
+        Returns:
+            (C,) indices of the added chains.
+        """
+        first = len(self.chains)
+        n_rows = len(self._seg_carry)
+        for ks, gs in chains:
+            ks, gs = tuple(int(k) for k in ks), tuple(int(g) for g in gs)
+            rows = []
+            keys = self.segment_keys(ks, gs)
+            poses = None
+            for i, key in enumerate(keys):
+                if key not in self._rows:
+                    if poses is None:
+                        poses = self._segment_poses(ks, gs)
+                    a, b, carry = poses[i]
+                    self._rows[key] = len(self._seg_carry)
+                    self._seg_a.append(a)
+                    self._seg_b.append(b)
+                    self._seg_carry.append(carry)
+                rows.append(self._rows[key])
+            self.chains.append((ks, gs))
+            self._chain_segs.append(rows)
+        new = len(self._seg_carry) - n_rows
+        pred = np.zeros(new)
+        if new and self.model is not None:
+            from mjx_reorient.batch.encoding import encode
+
+            t = time.perf_counter()
+            x = encode(
+                np.asarray(self._seg_a[n_rows:]),
+                np.asarray(self._seg_b[n_rows:]),
+                np.asarray(self._seg_carry[n_rows:]),
+                np.broadcast_to(self.extents, (new, 3)),
+                self.model.encoding,
+            )
+            pred = np.asarray(self.model.pce(x), float).reshape(new)
+            self.pce_time += time.perf_counter() - t
+            self.n_pce_calls += 1
+        self.pred = np.concatenate([self.pred, pred])
+        self.real = np.concatenate([self.real, np.full(new, np.nan)])
+        width = max((len(r) for r in self._chain_segs), default=0)
+        arr = np.full((len(self._chain_segs), width), -1, int)
+        for i, r in enumerate(self._chain_segs):
+            arr[i, : len(r)] = r
+        self._segs_arr = arr
+        return np.arange(first, len(self.chains))
+
+    # ------------------------------------------------------------- estimates
+
+    def estimates(self, fail_threshold: float | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """Current estimate of every chain's plan metric and whether it may still succeed.
+
+        Args:
+            fail_threshold: a segment not yet planned whose prediction is at or above this ``m``
+                counts as predicted to fail (None: predictions never fail).
+
+        Returns:
+            ``(metric, maybe)``: (C,) ``10 * sum(m)`` with real costs where known (``inf`` when a
+            segment is known to fail), and (C,) bool: no segment known or predicted to fail.
+        """
+        known = ~np.isnan(self.real)
+        m = np.append(np.where(known, self.real, self.pred), 0.0)  # row -1 -> 0
+        ok = np.append(
+            np.isfinite(m[:-1])
+            & (known | (fail_threshold is None) | (self.pred < (fail_threshold or 0.0))),
+            True,
+        )
+        segs = self._segs_arr
+        return 10.0 * m[segs].sum(1), ok[segs].all(1)
+
+    def depth(self, c: int) -> int:
+        """Number of intermediate poses of chain ``c``."""
+        return len(self.chains[c][0])
+
+    # -------------------------------------------------------------- planning
+
+    def _cap_time(self, deadline: float) -> None:
+        """Give the next OMPL call at most the remaining time (split over its repair attempts)."""
+        remaining = deadline - time.perf_counter()
+        if remaining <= 0:
+            raise OutOfTime
+        base = self._base_planner
+        tries = 1 + base.max_repairs
+        cap = remaining / tries
+        if cap < base.time_limit + base.simplify_time:
+            planner = replace(
+                base,
+                time_limit=max(1e-3, min(base.time_limit, 0.8 * cap)),
+                simplify_time=max(1e-3, min(base.simplify_time, 0.2 * cap)),
+            )
+            self.sq.config = replace(self.sq.config, planner=planner)
+        elif self.sq.config.planner is not base:
+            self.sq.config = replace(self.sq.config, planner=base)
+
+    @property
+    def _base_planner(self):
+        if not hasattr(self, "_planner0"):
+            self._planner0 = self.sq.config.planner
+        return self._planner0
+
+    def plan(self, c: int, deadline: float) -> ChainResult:
+        """Plan chain ``c`` for real, segment by segment, stopping at the first failure.
+
+        Raises:
+            OutOfTime: the deadline passed before a segment that is not planned yet.
+        """
+        ks, gs = self.chains[c]
+        rows = self._chain_segs[c]
+        keys = self.segment_keys(ks, gs)
+        path = ["start", *ks, self.goal_k]
+        tab, sq = self.table, self.sq
+        width = [tab.width(g) for g in gs]
+        segs = []
+        q = sq.q_start
+        for i, key in enumerate(keys):
+            j = i // 2  # the grasp in use
+            if np.isnan(self.real[rows[i]]):
+                self._cap_time(deadline)
+            if i % 2 == 0:  # pick g_j at P_j
+                k = path[j]
+                seg = sq.pick(key, q, self.pose(k), self._world(gs[j], k), retreat=j > 0)
+            else:  # place from P_j to P_{j+1}
+                k, k_to = path[j], path[j + 1]
+                seg = sq.place(
+                    key,
+                    q,
+                    self.pose(k),
+                    self._world(gs[j], k),
+                    width[j],
+                    self.pose(k_to),
+                    final_retreat=k_to == self.goal_k,
+                )
+            self.real[rows[i]] = seg.cost if seg.success else np.inf
+            segs.append(seg)
+            if not seg.success:
+                break
+            q = seg.q_end
+        n = len(keys)
+        costs = [s.cost for s in segs] + [FAIL_COST] * (n - len(segs))
+        ok = len(segs) == n and all(s.success for s in segs)
+        steps: list[Step] = []
+        if ok:
+            for i, s in enumerate(segs):
+                steps += s.steps
+                if i % 2 == 0:
+                    steps.append(Step.grasp(width[i // 2]))
+        reason = next((s.reason for s in segs if not s.success), "")
+        rp = np.asarray([self.pose(k) for k in ks], float).reshape(-1, 7)
+        return ChainResult(ok, plan_metric(costs), costs, steps, rp, reason)
