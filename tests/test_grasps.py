@@ -12,7 +12,7 @@ import trimesh
 
 from mjx_reorient.errors import InvalidConfig, InvalidPose
 from mjx_reorient.geometry import invert, matrix_to_pose, pose_to_matrix
-from mjx_reorient.motion import grasps
+from mjx_reorient.motion import grasp_filter, grasps
 from mjx_reorient.world import objects, placements, robot
 from mjx_reorient.world.problem import Clutter, Problem, Table
 
@@ -33,7 +33,7 @@ def _problem(obj, pose) -> Problem:
 
 
 def _face_normals_at(obj, points):
-    surface = trimesh.util.concatenate(list(obj.hulls))
+    surface = obj.mesh  # the true surface
     closest, dist, tri = trimesh.proximity.closest_point(surface, points)
     return np.asarray(surface.face_normals)[tri], dist
 
@@ -59,12 +59,18 @@ def test_object_grasps_are_antipodal(name):
     theta = np.arctan(CFG.mu)
     assert np.all(np.einsum("ij,ij->i", line, -n1) >= np.cos(theta) - 1e-9)
     assert np.all(np.einsum("ij,ij->i", line, n2) >= np.cos(theta) - 1e-9)
-    # Frames: rigid, hand y along the contact line, tcp on the line at the default depth.
+    # Frames: rigid, hand y along the contact line, the tcp on the approach axis through the
+    # line's midpoint, the fingertips one of the configured depths past the line.
     r = gs.tcp[:, :3, :3]
     assert np.allclose(np.einsum("nji,njk->nik", r, r), np.eye(3), atol=1e-9)
     assert np.allclose(np.linalg.det(r), 1.0)
     assert np.allclose(np.abs(np.einsum("ij,ij->i", r[:, :, 1], line)), 1.0)
-    assert np.allclose(gs.tcp[:, :3, 3], 0.5 * (c1 + c2), atol=1e-9)
+    off = gs.tcp[:, :3, 3] - 0.5 * (c1 + c2)
+    along = np.einsum("ij,ij->i", off, r[:, :, 2])
+    assert np.allclose(off, along[:, None] * r[:, :, 2], atol=1e-9)
+    depth = along + grasps.hand_geometry().tip_reach
+    assert np.all(np.min(np.abs(depth[:, None] - np.asarray(CFG.finger_depths)), axis=1) < 1e-9)
+    assert len(set(np.round(depth, 6))) == len(CFG.finger_depths)
 
 
 def test_fingers_cover_the_contacts():
@@ -212,20 +218,23 @@ def test_transfer_is_consistent():
 
 def test_deterministic_and_cached():
     obj = objects.load_library_object("lshape_00")
-    cfg = grasps.GraspConfig(seed=3, max_grasps=50)
+    cfg = grasps.GraspConfig(seed=3, n_surface_samples=300)
     a = grasps.AntipodalGraspPlanner(cfg)._compute(obj)
     b = grasps.AntipodalGraspPlanner(cfg)._compute(obj)
+    assert len(a) > 0
     assert np.array_equal(a.tcp, b.tcp) and np.array_equal(a.quality, b.quality)
-    c = grasps.AntipodalGraspPlanner(grasps.GraspConfig(seed=4, max_grasps=50))._compute(obj)
+    c = grasps.AntipodalGraspPlanner(dataclasses.replace(cfg, seed=4))._compute(obj)
     assert not (a.tcp.shape == c.tcp.shape and np.allclose(a.tcp, c.tcp))
     planner = grasps.AntipodalGraspPlanner(cfg)
     assert planner.object_grasps(obj) is planner.object_grasps(obj)
-    assert len(planner.object_grasps(obj)) <= 50
+    # The pre-issue-9 generator caps per object.
+    legacy = grasps.AntipodalGraspPlanner(grasps.GraspConfig.legacy(max_grasps=50))
+    assert 0 < len(legacy.object_grasps(obj)) <= 50
 
 
 def test_nms_keeps_grasps_apart():
     obj = objects.load_library_object("box_05")
-    gs = grasps.object_grasps(obj)
+    gs = grasps.object_grasps(obj, grasps.GraspConfig.legacy())
     pos, rot = gs.tcp[:, :3, 3], gs.tcp[:, :3, :3]
     dist = np.linalg.norm(pos[:, None] - pos[None], axis=2)
     cos = (np.einsum("aij,bij->ab", rot, rot) - 1) / 2
@@ -246,6 +255,12 @@ def test_interface_and_bad_input():
     with pytest.raises(InvalidConfig):
         grasps.GraspConfig(alpha=1.5)
     with pytest.raises(InvalidConfig):
+        grasps.GraspConfig(finger_depths=(0.0,))
+    with pytest.raises(InvalidConfig):
+        grasps.GraspConfig(finger_depths=(0.01, 0.2))
+    with pytest.raises(InvalidConfig):
+        grasps.GraspConfig(sampler="graspnet")
+    with pytest.raises(InvalidConfig):
         grasps.AntipodalGraspPlanner().object_grasps("box_04")
     obj = objects.load_library_object("box_05")
     problem = _problem(obj, _resting_pose(obj))
@@ -253,3 +268,160 @@ def test_interface_and_bad_input():
         grasps.posed_grasps(problem, obj, [0, 0, 0, 2, 0, 0, 0], grasps.object_grasps(obj))
     with pytest.raises(InvalidConfig):
         grasps.posed_grasps("scene", obj, problem.start_pose, grasps.object_grasps(obj))
+
+
+# ---------------------------------------------------------------------------------------------
+# Per-pose grasps (grasp_filter.pose_grasps)
+
+
+def _placement(obj, pick: str) -> int:
+    """A stable placement of ``obj``: "axis_horizontal" (object z level), "flat" (object z
+    vertical) or "likely" (the most probable)."""
+    sp = placements.stable_placements(obj)
+    zz = np.abs(sp.rotations[:, 2, 2])
+    if pick == "axis_horizontal":
+        return int(np.argmin(zz))
+    if pick == "flat":
+        return int(np.argmax(zz))
+    return 0
+
+
+def _slab(tmp_path_factory):
+    path = tmp_path_factory.mktemp("slab") / "slab.stl"
+    trimesh.creation.box(extents=(0.10, 0.06, 0.02)).export(path)
+    return objects.load_mesh_object(path)
+
+
+@pytest.fixture(scope="module")
+def hard_shapes(tmp_path_factory):
+    """Shapes whose grasps before issue 9 were never free at some pose: a 2 cm slab lying flat,
+    a bottle and a cone on their sides, a mug (upright and on its side)."""
+    return [
+        (_slab(tmp_path_factory), "flat"),
+        (objects.load_library_object("bottle_02"), "axis_horizontal"),
+        (objects.load_library_object("cone_00"), "axis_horizontal"),
+        (objects.load_library_object("mug_00"), "likely"),
+        (objects.load_library_object("mug_00"), "axis_horizontal"),
+    ]
+
+
+def test_coverage_of_hard_shapes(hard_shapes):
+    for obj, pick in hard_shapes:
+        pose = _resting_pose(obj, k=_placement(obj, pick), yaw=0.7)
+        problem = _problem(obj, pose)
+        got = grasp_filter.pose_grasps(problem, obj, pose)
+        assert len(got) > 0, f"{obj.name} ({pick}): no usable grasp"
+        assert len(got) <= CFG.max_grasps
+        assert np.all(got.width <= 0.07 + 1e-12)
+        assert np.all(got.approach[:, 2] <= CFG.max_approach_up + 1e-9)
+        assert np.all(np.diff(got.quality) <= 1e-12)
+        g = grasps.object_grasps(obj)
+        assert np.allclose(got.tcp, pose_to_matrix(pose) @ g.tcp[got.index], atol=1e-12)
+        # Independent checks: the hand at each grasp touches nothing, and the arm reaches it.
+        _assert_hand_free(problem, obj, pose, got)
+        from mjx_reorient.motion.collision import CollisionChecker
+        from mjx_reorient.motion.ik import solve_ik
+        from mjx_reorient.world.scene import Scene
+
+        checker = CollisionChecker(Scene(problem))
+        checker.release(object_pose=pose, finger_opening=robot.MAX_OPENING)
+        for t in got.tcp[:2]:
+            assert solve_ik(Scene(problem), t, validity_fn=checker.is_valid).success
+
+
+def test_slab_gets_shallow_grasps_from_above(hard_shapes):
+    """The 2 cm slab lying flat: its free grasps close across it from above, with fingertips
+    that stop short of the table; a grasp reaching 35 mm past its contacts is never free."""
+    obj, pick = hard_shapes[0]
+    pose = _resting_pose(obj, k=_placement(obj, pick))
+    pf = grasp_filter.PoseFilter(_problem(obj, pose))
+    mask, _ = pf.free(pose)
+    world = pf.world(pose)[mask]
+    assert mask.sum() > 0 and np.all(world[:, 2, 2] <= -0.5 + 1e-9)  # top-down or tilted
+    mid = pf.grasps.contacts[mask].mean(axis=1)  # object frame
+    depth = np.einsum(
+        "nk,nk->n", pf.grasps.tcp[mask][:, :3, 3] - mid, pf.grasps.tcp[mask][:, :3, 2]
+    )
+    depth += grasps.hand_geometry().tip_reach
+    assert np.any(np.isclose(depth, 0.005)) and not np.any(np.isclose(depth, 0.035))
+
+
+def test_free_mask_matches_the_hand_checker():
+    """The numpy table test and clutter boxes give exactly the MuJoCo answer on every grasp."""
+    obj = objects.load_library_object("box_05")
+    pose = _resting_pose(obj, yaw=0.0)
+    wall = Clutter(
+        pose=np.array([pose[0] + 0.05, pose[1], 0.06, 1, 0, 0, 0]), half_size=(0.01, 0.08, 0.06)
+    )
+    problem = dataclasses.replace(_problem(obj, pose), clutter=(wall,))
+    cfg = grasps.GraspConfig(n_surface_samples=300)
+    pf = grasp_filter.PoseFilter(problem, config=cfg)
+    mask, quality = pf.free(pose)
+    world = pf.world(pose)
+    ref = (world[:, 2, 2] <= cfg.max_approach_up) & (world[:, 2, 3] >= cfg.min_tcp_height)
+    hc = grasps.HandChecker(obj, problem, cfg.hand_margin, cfg.object_margin)
+    hc.set_object_pose(pose)
+    rows = np.flatnonzero(ref)
+    ref[rows] = hc.approach_free(
+        world[rows],
+        pf.grasps.width[rows] / 2 + cfg.clearance,
+        cfg.approach_opening,
+        cfg.pregrasp_distance,
+        cfg.approach_steps,
+    )
+    assert mask.sum() > 0 and np.array_equal(mask, ref)
+    assert np.all(quality <= pf.grasps.quality + 1e-12)
+
+
+def test_pose_grasps_same_seed_same_grasps():
+    obj = objects.load_library_object("cylinder_00")
+    pose = _resting_pose(obj, k=_placement(obj, "axis_horizontal"))
+    cfg = grasps.GraspConfig(seed=7, n_surface_samples=300)
+
+    def fresh():
+        grasps._OBJECT_CACHE.clear()
+        grasp_filter._FILTERS.clear()
+        return grasp_filter.pose_grasps(_problem(obj, pose), obj, pose, cfg)
+
+    a, b = fresh(), fresh()
+    assert len(a) > 0
+    for f in ("tcp", "width", "quality", "index"):
+        assert np.array_equal(getattr(a, f), getattr(b, f))
+    c = grasp_filter.pose_grasps(_problem(obj, pose), obj, pose, dataclasses.replace(cfg, seed=8))
+    assert not (a.tcp.shape == c.tcp.shape and np.allclose(a.tcp, c.tcp))
+
+
+class _OneGrasp(grasps.GraspPlanner):
+    """A stand-in for a learned planner: one given grasp (object frame)."""
+
+    def __init__(self, tcp, width):
+        self.tcp, self.width = tcp, width
+
+    def object_grasps(self, obj):
+        contacts = (self.tcp[:3, :3] @ np.array([[0, -1, 0], [0, 1, 0]]).T).T * self.width / 2
+        contacts = contacts + self.tcp[:3, 3]
+        return grasps.GraspSet(
+            self.tcp[None], np.array([self.width]), np.ones(1), contacts[None], np.zeros(1, int)
+        )
+
+
+def test_a_planner_plugs_into_pose_grasps():
+    obj = objects.load_library_object("box_05")
+    pose = _resting_pose(obj, yaw=0.0)
+    down = np.eye(4)
+    down[:3, :3] = np.diag([1.0, -1.0, -1.0])  # approach straight down, closing along world y
+    down[:3, 3] = pose[:3]
+    width = float(np.ptp(obj.hull_vertices @ pose_to_matrix(pose)[:3, :3].T, axis=0)[1])
+    planner = _OneGrasp(invert(pose_to_matrix(pose)) @ down, width)
+    got = grasp_filter.pose_grasps(_problem(obj, pose), obj, pose, planner=planner)
+    assert len(got) == 1 and got.index[0] == 0
+    assert np.allclose(got.tcp[0], down)
+    # The same grasp approached from below is dropped.
+    up = down.copy()
+    up[:3, :3] = np.diag([1.0, 1.0, 1.0])
+    planner = _OneGrasp(invert(pose_to_matrix(pose)) @ up, width)
+    assert len(grasp_filter.pose_grasps(_problem(obj, pose), obj, pose, planner=planner)) == 0
+    with pytest.raises(InvalidConfig):
+        grasp_filter.pose_grasps(_problem(obj, pose), obj, pose, planner="graspnet")
+    with pytest.raises(InvalidConfig):
+        grasp_filter.pose_grasps("scene", obj, pose)

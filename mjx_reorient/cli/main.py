@@ -41,11 +41,13 @@ def cmd_scene(args) -> int:
 
 
 def cmd_sample_problem(args) -> int:
-    from mjx_reorient.world.problem import SampleConfig, sample_problem, save_problem
+    from mjx_reorient.motion.problems import GraspableConfig, sample_graspable_problem
+    from mjx_reorient.world.problem import SampleConfig, save_problem
 
-    problem = sample_problem(
-        args.seed, SampleConfig(n_clutter=args.clutter), object_name=args.object
+    cfg = GraspableConfig(
+        sample=SampleConfig(n_clutter=args.clutter), restricted=not args.unrestricted
     )
+    problem = sample_graspable_problem(args.seed, cfg, object_name=args.object)
     out = Path(args.out)
     path = save_problem(problem, out / "problem.json" if out.suffix != ".json" else out)
     print(
@@ -138,6 +140,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", required=True, help="output directory (or .json path)")
     p.add_argument("--clutter", type=int, default=5, help="number of clutter objects")
     p.add_argument("--object", default=None, help="library object name (default: random)")
+    p.add_argument(
+        "--unrestricted",
+        action="store_true",
+        help="keep problems without a usable grasp at the start or the goal (default: "
+        "resample until both have one)",
+    )
     p.set_defaults(func=cmd_sample_problem)
 
     p = sub.add_parser("candidates", help="print the reorientation pose candidates of a problem")

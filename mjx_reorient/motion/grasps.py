@@ -31,10 +31,10 @@ from functools import cache
 
 import mujoco
 import numpy as np
-import trimesh
 
 from mjx_reorient.errors import InvalidConfig
 from mjx_reorient.geometry import check_pose, invert, pose_to_matrix
+from mjx_reorient.motion import grasp_sampling as sampling
 from mjx_reorient.world import objects as objlib
 from mjx_reorient.world import robot
 
@@ -52,8 +52,8 @@ __all__ = [
     "tcp_to_hand",
 ]
 
-_EPS = 1e-5
-"""Offset in [m] used to tell a surface point's inside from its outside."""
+SAMPLERS = ("surface", "hull")
+"""Names of the contact samplers of :class:`AntipodalGraspPlanner` (see :attr:`GraspConfig.sampler`)."""
 
 
 # ---------------------------------------------------------------------------------------------
@@ -130,8 +130,13 @@ def tcp_to_hand(tcp: np.ndarray) -> np.ndarray:
 
 @dataclass(frozen=True)
 class GraspConfig:
-    """Settings of the antipodal grasp planner and of the posed-grasp filter."""
+    """Settings of the antipodal grasp planner and of the per-pose grasp filter."""
 
+    sampler: str = "surface"
+    """``"surface"``: contact pairs on the true surface, every approach about the contact line
+    and every depth of :attr:`finger_depths`, no cap per object (:func:`grasp_sampling.
+    surface_candidates`); ``"hull"``: the generator before issue 9 (convex pieces, one depth,
+    object-frame NMS and :attr:`max_grasps` applied per object), kept as a baseline."""
     n_surface_samples: int = 1000
     """Surface points sampled (area-weighted) on the object."""
     n_rays: int = 3
@@ -141,35 +146,48 @@ class GraspConfig:
     """Friction coefficient; the friction cone's half angle is ``arctan(mu)``. The scene's objects
     have sliding friction 1.0 and the finger pads 1.2 (MuJoCo uses the larger); the quality
     threshold ``alpha`` keeps a margin inside this cone."""
-    n_approach: int = 8
-    """Approach directions per contact pair, evenly spaced about the contact line."""
+    n_approach: int = 12
+    """Approach directions per contact pair, evenly spaced about the contact line (the whole
+    circle; at a pose those from below are dropped, so about half remain: top-down, tilted and
+    side approaches)."""
+    finger_depths: tuple[float, ...] = (0.005, 0.010, 0.020, 0.035)
+    """How far the fingertips reach past the contact line in [m], one grasp per value; each in
+    (0, pad length). Shallow ones (5 mm) let the fingers close on a 2 cm slab lying flat without
+    touching the table. The ``"hull"`` sampler uses only the first (10 mm in :meth:`legacy`)."""
+    shallow_penalty: float = 0.1
+    """Fraction of quality lost by the shallowest depth relative to the deepest (linear)."""
+    pair_nms_distance: float = 0.004
+    """Contact pairs whose midpoints are closer than this [m] and whose lines are within
+    :attr:`pair_nms_angle` of a better pair's are dropped before grasp frames are built."""
+    pair_nms_angle: float = 0.2
+    """Line angle [rad] of the contact-pair suppression above."""
     max_opening: float = robot.MAX_OPENING
     """Largest gap between the finger pads in [m] (the Panda hand: 0.08)."""
     clearance: float = 0.005
     """Extra opening per finger in [m] beyond half the contact width just before closing;
-    widest grasp = ``max_opening - 2 * clearance``."""
+    widest grasp = ``max_opening - 2 * clearance`` (0.07 m, ``SequenceConfig.max_grasp_width``)."""
     approach_opening: float = robot.FINGER_MAX
     """Finger joint value in [m] on the approach (the executor moves with open fingers); at the
     grasp the fingers are checked from this down to half the width plus ``clearance``."""
     min_width: float = 0.004
     """Narrowest accepted object width at the contacts in [m]."""
-    finger_depth: float = 0.010
-    """How far the fingertips reach past the contact line in [m]. At the model's value of the
-    tcp (10 mm above the tips) the tcp sits on the contact line; must be in (0, pad length)."""
     alpha: float = 0.5
     """The paper's quality threshold: only grasps with ``h > alpha`` are kept."""
     com_weight: float = 0.3
     """Largest fraction of quality lost for a contact line far from the centre of mass."""
     com_scale: float = 0.05
     """Distance in [m] of the contact line from the centre of mass at which that loss is full."""
-    max_grasps: int = 200
-    """Most grasps kept per object."""
+    max_grasps: int = 8
+    """Most grasps returned per object pose by :func:`grasp_filter.pose_grasps`, applied after
+    every filter (hand collision, IK), best first (``"hull"``: per object, before posing)."""
     nms_distance: float = 0.01
-    """A grasp within this tcp distance [m] and :attr:`nms_angle` of a better one is dropped."""
+    """A grasp within this tcp distance [m] and :attr:`nms_angle` of a better one is not
+    returned (per object for ``"hull"``, among the survivors at a pose for ``"surface"``)."""
     nms_angle: float = 0.3
     """Rotation angle [rad] of the non-maximum suppression above."""
-    hand_margin: float = 0.002
-    """Collision margin in [m] between the hand and the table or clutter."""
+    hand_margin: float = 0.005
+    """Collision margin in [m] between the hand and the table or clutter; above the IK
+    checker's 4 mm robot padding, so a grasp kept here is not rejected again by the IK."""
     object_margin: float = 0.0005
     """Collision margin in [m] between the hand and the grasped object; the object may rise at
     most ``clearance - object_margin`` above a contact within a pad's footprint."""
@@ -179,10 +197,25 @@ class GraspConfig:
     """Hand poses checked on the approach, from the grasp to the pre-grasp inclusive."""
     min_tcp_height: float = 0.005
     """Posed grasps whose tcp is lower than this above the table top [m] are dropped."""
+    max_approach_up: float = 0.1
+    """Largest upward component of a posed grasp's approach direction (unit vector; 0 is
+    horizontal): grasps come from the upper hemisphere."""
     seed: int = 0
     """Seed of the surface sampling."""
 
+    @staticmethod
+    def legacy(**overrides) -> GraspConfig:
+        """The generator before issue 9: ``"hull"`` sampler, 8 approaches, one 10 mm depth,
+        200 grasps per object chosen by quality before any per-pose filter."""
+        base = dict(sampler="hull", n_approach=8, finger_depths=(0.010,), max_grasps=200)
+        base.update(overrides)
+        return GraspConfig(**base)
+
     def __post_init__(self):
+        if self.sampler not in SAMPLERS:
+            raise InvalidConfig(
+                f"GraspConfig.sampler: {self.sampler!r} is unknown; valid: {list(SAMPLERS)}"
+            )
         ints = {
             "n_surface_samples": 1,
             "n_rays": 1,
@@ -194,7 +227,7 @@ class GraspConfig:
             v = getattr(self, name)
             if int(v) != v or v < lo:
                 raise InvalidConfig(f"GraspConfig.{name} must be an integer >= {lo}, got {v}")
-        pos = ("mu", "max_opening", "finger_depth", "com_scale", "nms_angle")
+        pos = ("mu", "max_opening", "com_scale", "nms_angle", "pair_nms_angle")
         for name in pos:
             v = float(getattr(self, name))
             if not np.isfinite(v) or v <= 0:
@@ -203,6 +236,7 @@ class GraspConfig:
             "clearance",
             "min_width",
             "nms_distance",
+            "pair_nms_distance",
             "hand_margin",
             "object_margin",
             "pregrasp_distance",
@@ -212,10 +246,25 @@ class GraspConfig:
             v = float(getattr(self, name))
             if not np.isfinite(v) or v < 0:
                 raise InvalidConfig(f"GraspConfig.{name} must be a number >= 0, got {v}")
+        depths = np.asarray(self.finger_depths, dtype=float).reshape(-1)
+        pad = hand_geometry().pad_length
+        if depths.size == 0 or not np.all((depths > 0) & (depths < pad)):
+            raise InvalidConfig(
+                f"GraspConfig.finger_depths must be numbers in (0, {pad:.3f}) m, "
+                f"got {self.finger_depths!r}"
+            )
         if not 0.0 <= self.alpha < 1.0:
             raise InvalidConfig(f"GraspConfig.alpha must be in [0, 1), got {self.alpha}")
         if not 0.0 <= self.com_weight < 1.0:
             raise InvalidConfig(f"GraspConfig.com_weight must be in [0, 1), got {self.com_weight}")
+        if not 0.0 <= self.shallow_penalty < 1.0:
+            raise InvalidConfig(
+                f"GraspConfig.shallow_penalty must be in [0, 1), got {self.shallow_penalty}"
+            )
+        if not -1.0 <= self.max_approach_up <= 1.0:
+            raise InvalidConfig(
+                f"GraspConfig.max_approach_up must be in [-1, 1], got {self.max_approach_up}"
+            )
         if self.max_opening > robot.MAX_OPENING + 1e-12:
             raise InvalidConfig(
                 f"GraspConfig.max_opening {self.max_opening} exceeds the hand's {robot.MAX_OPENING} m"
@@ -360,6 +409,8 @@ class HandChecker:
         margin: collision margin in [m] of the table and clutter (MuJoCo uses the larger margin
             of a pair; the hand's own geoms get none).
         object_margin: collision margin in [m] of the object.
+        clutter_only: check the hand against the clutter alone (the table and the object are
+            left out, for callers that have already tested them).
     """
 
     def __init__(
@@ -368,6 +419,7 @@ class HandChecker:
         problem=None,
         margin: float = 0.002,
         object_margin: float = 0.0005,
+        clutter_only: bool = False,
     ):
         if problem is not None:
             from mjx_reorient.world import scene as scenelib
@@ -395,6 +447,8 @@ class HandChecker:
                 continue
             if g.parent.name in hand_bodies:
                 g.contype, g.conaffinity, g.margin = 1, 0, 0.0
+            elif clutter_only and (g.parent.name == "grasp_object" or g.name == "table"):
+                g.contype, g.conaffinity = 0, 0
             else:
                 g.contype, g.conaffinity = 0, 1
                 g.margin = object_margin if g.parent.name == "grasp_object" else margin
@@ -498,152 +552,14 @@ class HandChecker:
         return ok
 
 
-# ---------------------------------------------------------------------------------------------
-# Antipodal sampling on the union of convex pieces
-
-
-def _planes(obj: objlib.ObjectModel) -> tuple[np.ndarray, np.ndarray]:
-    """Face planes of every piece, padded: normals (P, F, 3), offsets (P, F); inside: n.x <= d."""
-    hulls = obj.hulls
-    f = max(len(h.faces) for h in hulls)
-    normals = np.zeros((len(hulls), f, 3))
-    offsets = np.ones((len(hulls), f))  # padding planes 0.x <= 1 hold everywhere
-    for k, h in enumerate(hulls):
-        n = np.asarray(h.face_normals)
-        normals[k, : len(n)] = n
-        offsets[k, : len(n)] = np.einsum("ij,ij->i", n, np.asarray(h.triangles_center))
-    return normals, offsets
-
-
-def _inside_any(points: np.ndarray, normals: np.ndarray, offsets: np.ndarray) -> np.ndarray:
-    """Whether points (N, 3) lie strictly inside at least one piece, (N,)."""
-    s = np.einsum("pfk,nk->npf", normals, points) - offsets[None]
-    return np.any(s.max(axis=2) < 0.0, axis=1)
-
-
-def _ray_exit(origins, dirs, normals, offsets):
-    """Where rays starting inside the union of pieces leave it.
-
-    Args:
-        origins, dirs: (R, 3) ray starts (on the surface) and unit directions (inwards).
-
-    Returns:
-        ``t`` (R,) distance to the exit in [m] (0 where the ray does not enter) and the exit
-        face's outward normal (R, 3).
-    """
-    r = origins.shape[0]
-    denom = np.einsum("pfk,rk->rpf", normals, dirs)
-    num = offsets[None] - np.einsum("pfk,rk->rpf", normals, origins)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        tt = num / denom
-    exit_t = np.where(denom > 1e-12, tt, np.inf)
-    entry_t = np.where(denom < -1e-12, tt, -np.inf)
-    parallel_out = (np.abs(denom) <= 1e-12) & (num < 0)
-    t_out = exit_t.min(axis=2)
-    t_in = entry_t.max(axis=2)
-    face = exit_t.argmin(axis=2)
-    valid = (t_in <= t_out) & ~parallel_out.any(axis=2) & (t_out > 0)
-    # Walk through overlapping / touching pieces: the exit is the end of the connected run of
-    # intervals that contains t = 0.
-    reach = np.zeros(r)
-    for _ in range(normals.shape[0]):
-        cont = valid & (t_in <= reach[:, None] + _EPS) & (t_out > reach[:, None])
-        new = np.where(cont, t_out, reach[:, None]).max(axis=1)
-        if np.all(new == reach):
-            break
-        reach = new
-    hit_piece = np.argmax(np.where(valid, np.abs(t_out - reach[:, None]) < 1e-12, False), axis=1)
-    hit_face = face[np.arange(r), hit_piece]
-    return reach, normals[hit_piece, hit_face]
-
-
-def _cone_directions(axis: np.ndarray, theta: float, k: int, rng) -> np.ndarray:
-    """``k`` unit directions per axis (N, 3): the axis, then uniform in the cone of half angle
-    ``theta`` about it; shape (N * k, 3), the k directions of one axis consecutive."""
-    n = axis.shape[0]
-    out = np.repeat(axis[:, None], k, axis=1)
-    if k > 1:
-        helper = np.where(np.abs(axis[:, :1]) < 0.9, [[1.0, 0, 0]], [[0, 1.0, 0]])
-        u = np.cross(axis, helper)
-        u /= np.linalg.norm(u, axis=1, keepdims=True)
-        v = np.cross(axis, u)
-        cos_a = rng.uniform(np.cos(theta), 1.0, size=(n, k - 1))
-        sin_a = np.sqrt(1.0 - cos_a**2)
-        phi = rng.uniform(0.0, 2.0 * np.pi, size=(n, k - 1))
-        out[:, 1:] = (
-            cos_a[..., None] * axis[:, None]
-            + (sin_a * np.cos(phi))[..., None] * u[:, None]
-            + (sin_a * np.sin(phi))[..., None] * v[:, None]
-        )
-    return out.reshape(-1, 3)
-
-
-def _angle(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    return np.arccos(np.clip(np.einsum("ij,ij->i", a, b), -1.0, 1.0))
-
-
 def _fingerprint(obj: objlib.ObjectModel) -> str:
     h = hashlib.sha1(str(obj.name).encode())
     for hull in obj.hulls:
         h.update(np.ascontiguousarray(hull.vertices, dtype=np.float64).tobytes())
+    h.update(np.ascontiguousarray(obj.mesh.vertices, dtype=np.float64).tobytes())
+    h.update(np.ascontiguousarray(obj.mesh.faces, dtype=np.int64).tobytes())
     h.update(np.asarray(obj.com, dtype=np.float64).tobytes())
     return h.hexdigest()
-
-
-def _antipodal_candidates(obj: objlib.ObjectModel, cfg: GraspConfig):
-    """Contact pairs and grasp frames before collision checks, sorted by quality.
-
-    Returns tcp (C, 4, 4), width (C,), quality (C,), contacts (C, 2, 3), in the object frame.
-    """
-    normals, offsets = _planes(obj)
-    surface = trimesh.util.concatenate(list(obj.hulls))
-    pts, face = trimesh.sample.sample_surface(surface, cfg.n_surface_samples, seed=cfg.seed)
-    pts = np.asarray(pts)
-    n1 = np.asarray(surface.face_normals)[face]
-    # On the outside of the union (not on a face buried in, or shared with, another piece).
-    outside = ~_inside_any(pts + _EPS * n1, normals, offsets)
-    pts, n1 = pts[outside], n1[outside]
-    theta = cfg.cone_half_angle
-    d = _cone_directions(-n1, theta, cfg.n_rays, np.random.default_rng([cfg.seed, 1]))
-    pts = np.repeat(pts, cfg.n_rays, axis=0)
-    n1 = np.repeat(n1, cfg.n_rays, axis=0)
-    t, n2 = _ray_exit(pts, d, normals, offsets)
-    p2 = pts + t[:, None] * d
-    a1 = _angle(d, -n1)
-    a2 = _angle(d, n2)
-    worst = np.maximum(a1, a2)
-    keep = (t >= cfg.min_width) & (t <= cfg.max_width) & (worst < theta)
-    pts, p2, d, t, worst = pts[keep], p2[keep], d[keep], t[keep], worst[keep]
-    mid = 0.5 * (pts + p2)
-    off = np.asarray(obj.com) - mid
-    dist_com = np.linalg.norm(off - np.einsum("ij,ij->i", off, d)[:, None] * d, axis=1)
-    friction = np.maximum(1.0 - (worst / theta) ** 2, 1e-3)
-    quality = friction * (1.0 - cfg.com_weight * np.minimum(dist_com / cfg.com_scale, 1.0))
-    good = quality > cfg.alpha
-    pts, p2, d, t, mid, quality = pts[good], p2[good], d[good], t[good], mid[good], quality[good]
-    # Approach directions perpendicular to the contact line, starting from the object axis most
-    # perpendicular to it (so boxes get axis-aligned approaches).
-    ref = np.eye(3)[np.argmin(np.abs(d), axis=1)]
-    e1 = ref - np.einsum("ij,ij->i", ref, d)[:, None] * d
-    e1 /= np.linalg.norm(e1, axis=1, keepdims=True)
-    e2 = np.cross(d, e1)
-    phi = 2.0 * np.pi * np.arange(cfg.n_approach) / cfg.n_approach
-    z = np.cos(phi)[None, :, None] * e1[:, None] + np.sin(phi)[None, :, None] * e2[:, None]
-    y = np.broadcast_to(d[:, None], z.shape)
-    x = np.cross(y, z)
-    k = cfg.n_approach
-    tcp = np.zeros((len(d), k, 4, 4))
-    tcp[..., :3, 0], tcp[..., :3, 1], tcp[..., :3, 2] = x, y, z
-    shift = cfg.finger_depth - hand_geometry().tip_reach
-    tcp[..., :3, 3] = mid[:, None] + shift * z
-    tcp[..., 3, 3] = 1.0
-    contacts = np.stack([pts, p2], axis=1)
-    tcp = tcp.reshape(-1, 4, 4)
-    width = np.repeat(t, k)
-    quality = np.repeat(quality, k)
-    contacts = np.repeat(contacts, k, axis=0)
-    order = np.argsort(-quality, kind="stable")
-    return tcp[order], width[order], quality[order], contacts[order]
 
 
 # ---------------------------------------------------------------------------------------------
@@ -714,12 +630,30 @@ class AntipodalGraspPlanner(GraspPlanner):
 
     def _compute(self, obj: objlib.ObjectModel) -> GraspSet:
         cfg = self.config
-        tcp, width, quality, contacts = _antipodal_candidates(obj, cfg)
+        tip = hand_geometry().tip_reach
+        if cfg.sampler == "surface":
+            tcp, width, quality, contacts = sampling.surface_candidates(obj, cfg, tip)
+        else:
+            tcp, width, quality, contacts = sampling.hull_candidates(obj, cfg, tip)
         if len(tcp) == 0:
             return GraspSet.empty()
         checker = _object_checker(obj, cfg)
         checker.set_object_pose([0, 0, 0, 1, 0, 0, 0])
         opening = width / 2.0 + cfg.clearance
+        if cfg.sampler == "surface":
+            # No cap and no suppression here: which grasps are usable depends on the pose, so
+            # the cap comes after the per-pose filters (grasp_filter.pose_grasps).
+            free = checker.approach_free(
+                tcp, opening, cfg.approach_opening, cfg.pregrasp_distance, cfg.approach_steps
+            )
+            idx = np.flatnonzero(free)
+            return GraspSet(
+                tcp=tcp[idx],
+                width=width[idx],
+                quality=quality[idx],
+                contacts=contacts[idx],
+                index=np.arange(len(idx)),
+            )
         # Greedy non-maximum suppression over collision-free grasps, in quality order. Chunk by
         # chunk: candidates near an already kept grasp are skipped, the rest are collision
         # checked in one batch, then suppressed among themselves in order.

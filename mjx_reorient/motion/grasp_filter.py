@@ -1,0 +1,405 @@
+"""Grasps usable at one object pose: the object's grasps carried to the pose, then filtered.
+
+:func:`pose_grasps` is the per-pose API of the grasp planner. For an object resting at ``pose``
+in a problem's scene it takes every grasp of :meth:`GraspPlanner.object_grasps` (object frame,
+already free of the object along the whole approach, no cap) and keeps, in this order:
+
+1. approaches from the upper hemisphere (``approach_z <= max_approach_up``) with the tcp at least
+   ``min_tcp_height`` above the table (numpy, all grasps at once);
+2. hands clear of the table top by ``hand_margin``: the corners of the hand's collision boxes
+   (palm and both fingers, read from ``panda.xml``) at the grasp with the fingers closing and
+   open, and at the pre-grasp, all above the table plane (numpy; exact for a plane, and these
+   three poses bound the whole straight approach);
+3. hands clear of the clutter: grasps whose swept hand box (the bounding box of those corners)
+   meets a clutter item's bounding box are checked by :class:`~.grasps.HandChecker` (MuJoCo C)
+   along the approach, the others are free;
+4. then, best first by the per-pose quality (the grasp's quality times a small penalty for
+   approaches far from top-down), collision-free IK of the arm (batched damped least squares,
+   :func:`~.ik.solve_ik_batch`, validity from :class:`~.collision.CollisionChecker`), skipping
+   grasps within ``nms_distance`` / ``nms_angle`` of one already kept, until ``max_grasps``.
+
+The cap is the last step, so it never hides a grasp that a filter would have let through.
+:class:`PoseFilter` holds one scene's checkers and is what a solver keeps; :func:`pose_grasps`
+caches one per problem.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from collections import OrderedDict
+from dataclasses import dataclass
+from functools import cache
+
+import mujoco
+import numpy as np
+
+from mjx_reorient.errors import InvalidConfig
+from mjx_reorient.geometry import check_pose, invert, pose_to_matrix
+from mjx_reorient.motion import grasps as grasplib
+from mjx_reorient.motion.collision import DEFAULT_PADDING, CollisionChecker
+from mjx_reorient.motion.ik import IKConfig, solve_ik_batch
+from mjx_reorient.world import robot
+
+__all__ = ["HandBoxes", "hand_boxes", "hand_corners", "PoseFilter", "pose_grasps", "side_factor"]
+
+SIDE_PENALTY = 0.1
+"""Fraction of quality lost by a horizontal approach relative to a top-down one (linear in
+``1 + approach_z``): among equally good contacts, grasps from above come first."""
+
+IK_CHUNK = 16
+"""Grasps solved per IK batch while looking for the best ``max_grasps`` reachable ones."""
+
+
+@dataclass(frozen=True)
+class HandBoxes:
+    """The hand's collision boxes in the tcp frame (palm and the two finger pads).
+
+    ``B`` boxes; a finger box moves by ``opening * slide`` when its joint is at ``opening`` [m].
+    """
+
+    centre: np.ndarray
+    """Box centres at finger joints 0, shape (B, 3), [m]."""
+    rot: np.ndarray
+    """Box axes as columns, shape (B, 3, 3)."""
+    half: np.ndarray
+    """Half sizes, shape (B, 3), [m]."""
+    slide: np.ndarray
+    """Unit direction a box moves per unit finger joint value, shape (B, 3) (0 for the palm)."""
+
+    @property
+    def local_corners(self) -> np.ndarray:
+        """Corners at finger joints 0, shape (B, 8, 3), [m]."""
+        signs = np.array([[x, y, z] for x in (-1, 1) for y in (-1, 1) for z in (-1, 1)], float)
+        return self.centre[:, None] + np.einsum("bij,cj,bj->bci", self.rot, signs, self.half)
+
+
+@cache
+def hand_boxes() -> HandBoxes:
+    """The collision boxes of ``hand``, ``left_finger`` and ``right_finger`` (cached)."""
+    m = robot.load_model()
+    d = mujoco.MjData(m)
+    d.qpos[robot.finger_qpos_ids(m)] = 0.0
+    mujoco.mj_kinematics(m, d)
+    site = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SITE, robot.TCP_SITE)
+    t_site = np.eye(4)
+    t_site[:3, :3], t_site[:3, 3] = d.site_xmat[site].reshape(3, 3), d.site_xpos[site]
+    inv = invert(t_site)
+    centre, rot, half, slide = [], [], [], []
+    for name in ("hand", "left_finger", "right_finger"):
+        b = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, name)
+        axis = np.zeros(3)
+        if m.body_jntnum[b] == 1:
+            j = m.body_jntadr[b]
+            world_axis = d.xmat[b].reshape(3, 3) @ m.jnt_axis[j]
+            axis = inv[:3, :3] @ world_axis
+        for g in np.flatnonzero((m.geom_bodyid == b) & (m.geom_group == robot.COLLISION_GROUP)):
+            if m.geom_type[g] != mujoco.mjtGeom.mjGEOM_BOX:
+                raise InvalidConfig(f"hand geom {m.geom(g).name!r} is not a box")
+            centre.append((inv @ np.append(d.geom_xpos[g], 1.0))[:3])
+            rot.append(inv[:3, :3] @ d.geom_xmat[g].reshape(3, 3))
+            half.append(m.geom_size[g].copy())
+            slide.append(axis)
+    return HandBoxes(np.array(centre), np.array(rot), np.array(half), np.array(slide))
+
+
+def hand_corners(tcp: np.ndarray, opening: np.ndarray, back: float = 0.0) -> np.ndarray:
+    """World coordinates of the hand boxes' corners, shape (N, 3, B, 8), [m] (axis first).
+
+    Args:
+        tcp: world tcp transforms, (N, 4, 4).
+        opening: finger joint values [m], (N,).
+        back: distance [m] the hand is moved back along its approach (z) axis.
+    """
+    hb = hand_boxes()
+    base = hb.local_corners - np.array([0.0, 0.0, back])  # (B, 8, 3)
+    nb = base.shape[0]
+    slide = np.repeat(hb.slide, 8, axis=0)  # (B * 8, 3)
+    rot = tcp[:, :3, :3]
+    out = rot @ base.reshape(-1, 3).T  # (N, 3, B * 8)
+    out += np.asarray(opening)[:, None, None] * (rot @ slide.T)
+    out += tcp[:, :3, 3, None]
+    return out.reshape(len(tcp), 3, nb, 8)
+
+
+def side_factor(approach_z: np.ndarray) -> np.ndarray:
+    """Quality factor of an approach direction's z component: 1 top-down, 0.9 horizontal."""
+    return 1.0 - SIDE_PENALTY * np.clip(1.0 + np.asarray(approach_z), 0.0, 1.0)
+
+
+def _clutter_boxes(problem, margin: float) -> np.ndarray:
+    """Axis-aligned boxes around every clutter item, grown by ``margin``: (K, 2, 3), [m]."""
+    boxes = []
+    for c in problem.clutter:
+        v = np.concatenate([np.asarray(h, float).reshape(-1, 3) for h in c.hull_vertices()])
+        boxes.append([v.min(axis=0) - margin, v.max(axis=0) + margin])
+    return np.asarray(boxes, dtype=float).reshape(-1, 2, 3)
+
+
+class PoseFilter:
+    """Per-pose grasp filtering in one problem's scene (see the module docstring).
+
+    Args:
+        problem: the problem (table and clutter are the obstacles).
+        obj: the object the grasps belong to; None means the problem's object.
+        config: grasp settings; default :class:`~.grasps.GraspConfig()`.
+        planner: where the object-frame grasps come from; default the antipodal planner with
+            ``config``. Any :class:`~.grasps.GraspPlanner` (a learned one) plugs in here.
+        scene: an existing :class:`~mjx_reorient.world.scene.Scene` of ``problem`` (built if None).
+        ik: IK settings of the reachability test (the solver is forced to batched ``"dls"``).
+        padding: robot padding [m] of the IK validity check (the planner's collision padding).
+    """
+
+    def __init__(
+        self,
+        problem,
+        obj=None,
+        config: grasplib.GraspConfig | None = None,
+        planner: grasplib.GraspPlanner | None = None,
+        scene=None,
+        ik: IKConfig | None = None,
+        padding: float = DEFAULT_PADDING,
+    ):
+        if not hasattr(problem, "table") or not hasattr(problem, "clutter"):
+            raise InvalidConfig(f"problem: expected a Problem, got {type(problem).__name__}")
+        self.problem = problem
+        self.obj = problem.obj if obj is None else obj
+        self.config = config or grasplib.GraspConfig()
+        if not isinstance(self.config, grasplib.GraspConfig):
+            raise InvalidConfig(f"config: expected a GraspConfig, got {type(config).__name__}")
+        self.planner = planner or grasplib.AntipodalGraspPlanner(self.config)
+        if not isinstance(self.planner, grasplib.GraspPlanner):
+            raise InvalidConfig(f"planner: expected a GraspPlanner, got {type(planner).__name__}")
+        self.grasps = self.planner.object_grasps(self.obj)
+        self.ik_config = dataclasses.replace(ik or IKConfig(), solver="dls")
+        self.padding = float(padding)
+        self._scene = scene
+        self._checker: CollisionChecker | None = None
+        self._hand: grasplib.HandChecker | None = None
+        self._clutter = _clutter_boxes(problem, self.config.hand_margin)
+        self._ik_cache: dict = {}
+
+    # -------------------------------------------------------------- checkers (built lazily)
+
+    @property
+    def hand_checker(self) -> grasplib.HandChecker:
+        if self._hand is None:
+            cfg = self.config
+            self._hand = grasplib.HandChecker(
+                self.obj, self.problem, cfg.hand_margin, cfg.object_margin, clutter_only=True
+            )
+        return self._hand
+
+    @property
+    def checker(self) -> CollisionChecker:
+        if self._checker is None:
+            if self._scene is None:
+                from mjx_reorient.world.scene import Scene
+
+                self._scene = Scene(dataclasses.replace(self.problem, obj=self.obj))
+            self._checker = CollisionChecker(self._scene, padding=self.padding)
+        return self._checker
+
+    # ------------------------------------------------------------------------- filters
+
+    def world(self, pose: np.ndarray) -> np.ndarray:
+        """World tcp transforms of every object grasp at ``pose``: (G, 4, 4)."""
+        return pose_to_matrix(check_pose(pose, "pose")) @ self.grasps.tcp
+
+    def free(self, pose: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Which object grasps the hand can approach and close at ``pose`` (steps 1-3).
+
+        Returns:
+            ``mask`` (G,) bool over the object's grasps, and the per-pose quality (G,)
+            (the grasp's quality times :func:`side_factor`).
+        """
+        cfg = self.config
+        p = check_pose(pose, "pose")
+        g = len(self.grasps)
+        mask = np.zeros(g, dtype=bool)
+        if g == 0:
+            return mask, np.zeros(0)
+        tcp = pose_to_matrix(p) @ self.grasps.tcp
+        az = tcp[:, 2, 2]
+        quality = np.asarray(self.grasps.quality) * side_factor(az)
+        top = float(self.problem.table.height)
+        ok = (az <= cfg.max_approach_up) & (tcp[:, 2, 3] >= top + cfg.min_tcp_height)
+        rows = np.flatnonzero(ok)
+        if rows.size == 0:
+            return mask, quality
+        t = tcp[rows]
+        close = np.minimum(self.grasps.width[rows] / 2.0 + cfg.clearance, robot.FINGER_MAX)
+        wide = np.maximum(close, cfg.approach_opening)
+        states = [
+            hand_corners(t, close),
+            hand_corners(t, wide),
+            hand_corners(t, wide, back=cfg.pregrasp_distance),
+        ]
+        pts = np.concatenate(states, axis=3)  # (R, 3, B, 24): the three states' corners
+        clear = pts[:, 2].min(axis=(1, 2)) >= top + cfg.hand_margin
+        rows, pts = rows[clear], pts[clear]
+        if rows.size and len(self._clutter):
+            # Each box's sweep along the approach lies in the bounding box of its corners at
+            # the three states; only grasps where one meets a clutter item's box go to MuJoCo.
+            lo, hi = pts.min(axis=3), pts.max(axis=3)  # (R, 3, B)
+            c = self._clutter  # (K, 2, 3)
+            meets = np.all(
+                (lo[:, None] <= c[None, :, 1, :, None]) & (hi[:, None] >= c[None, :, 0, :, None]),
+                axis=2,
+            ).any(axis=(1, 2))
+            near = np.flatnonzero(meets)
+            if near.size:
+                hc = self.hand_checker
+                hc.set_object_pose(p)
+                opening = self.grasps.width[rows[near]] / 2.0 + cfg.clearance
+                ok_near = hc.approach_free(
+                    tcp[rows[near]],
+                    opening,
+                    cfg.approach_opening,
+                    cfg.pregrasp_distance,
+                    cfg.approach_steps,
+                )
+                keep = np.ones(rows.size, dtype=bool)
+                keep[near] = ok_near
+                rows = rows[keep]
+        mask[rows] = True
+        return mask, quality
+
+    def reachable(self, pose: np.ndarray, rows: np.ndarray) -> np.ndarray:
+        """Collision-free IK of grasps ``rows`` with the object resting at ``pose``: (R,) bool.
+
+        Seeded from the problem's ``robot_q``; memoised per (pose, grasp)."""
+        p = check_pose(pose, "pose")
+        rows = np.asarray(rows, dtype=int).reshape(-1)
+        key = p.tobytes()
+        known = self._ik_cache.setdefault(key, {})
+        todo = np.array([r for r in rows if int(r) not in known], dtype=int)
+        if todo.size:
+            checker = self.checker
+            checker.release(object_pose=p, finger_opening=robot.MAX_OPENING)
+            q0 = self.problem.robot_q if self.problem.robot_q is not None else robot.HOME_Q
+            targets = pose_to_matrix(p) @ self.grasps.tcp[todo]
+            res = solve_ik_batch(checker.scene, targets, q0, self.ik_config, checker.is_valid)
+            for r, out in zip(todo, res, strict=True):
+                known[int(r)] = bool(out.success)
+        return np.array([known[int(r)] for r in rows], dtype=bool)
+
+    def select(
+        self,
+        pose: np.ndarray,
+        mask: np.ndarray,
+        quality: np.ndarray,
+        k: int,
+        ik: bool = True,
+        poses: tuple = (),
+        reach_fn=None,
+    ) -> np.ndarray:
+        """The best ``k`` rows of ``mask`` by ``quality``, mutually apart (NMS), IK-reachable at
+        ``pose`` and every pose of ``poses`` when ``ik``; rows of the object grasps, best first.
+
+        ``reach_fn(pose, rows) -> (R,) bool`` replaces :meth:`reachable` (e.g. a solver's own
+        IK, so that the test and the plan agree)."""
+        reach = reach_fn or self.reachable
+        cfg = self.config
+        idx = np.flatnonzero(mask)
+        idx = idx[np.argsort(-quality[idx], kind="stable")]
+        tcp = self.grasps.tcp
+        cos_lim = np.cos(cfg.nms_angle)
+        chosen: list[int] = []
+
+        def suppressed(i: int) -> bool:
+            if not chosen:
+                return False
+            c = np.asarray(chosen)
+            near = np.linalg.norm(tcp[c, :3, 3] - tcp[i, :3, 3], axis=1) < cfg.nms_distance
+            if not near.any():
+                return False
+            tr = np.einsum("nij,ij->n", tcp[c[near], :3, :3], tcp[i, :3, :3])
+            return bool(np.any((tr - 1.0) / 2.0 > cos_lim))
+
+        pos = 0
+        while len(chosen) < k and pos < idx.size:
+            batch = []
+            while pos < idx.size and len(batch) < IK_CHUNK:
+                i = int(idx[pos])
+                pos += 1
+                if not suppressed(i):
+                    batch.append(i)
+            if not batch:
+                continue
+            ok = np.ones(len(batch), dtype=bool)
+            if ik:
+                for q in (pose, *poses):
+                    rows = np.asarray(batch)[ok]
+                    if rows.size:
+                        ok[ok] = reach(q, rows)
+            for i, good in zip(batch, ok, strict=True):
+                if good and len(chosen) < k and not suppressed(i):
+                    chosen.append(i)
+        return np.asarray(chosen, dtype=int)
+
+    def grasps_at(self, pose: np.ndarray, ik: bool = True, max_grasps: int | None = None):
+        """The usable grasps at ``pose`` (steps 1-4) as a world :class:`~.grasps.GraspSet`."""
+        k = self.config.max_grasps if max_grasps is None else int(max_grasps)
+        if k < 1:
+            raise InvalidConfig(f"max_grasps must be >= 1, got {max_grasps}")
+        mask, quality = self.free(pose)
+        rows = self.select(pose, mask, quality, k, ik=ik)
+        world = self.grasps.take(rows).transformed(pose_to_matrix(check_pose(pose, "pose")))
+        return dataclasses.replace(world, quality=quality[rows])
+
+
+_FILTERS: OrderedDict[tuple, tuple] = OrderedDict()
+_FILTERS_SIZE = 8
+
+
+def _filter_for(scene_or_problem, obj, config, planner) -> PoseFilter:
+    problem = getattr(scene_or_problem, "problem", scene_or_problem)
+    scene = scene_or_problem if problem is not scene_or_problem else None
+    obj_key = None if obj is None else id(obj)
+    key = (id(problem), obj_key, config, id(planner) if planner is not None else None)
+    hit = _FILTERS.get(key)
+    if hit is None or hit[0] is not problem:
+        # The problem (and object, planner) are kept alive in the entry, so ids stay unique.
+        hit = (problem, obj, planner, PoseFilter(problem, obj, config, planner, scene=scene))
+        _FILTERS[key] = hit
+        while len(_FILTERS) > _FILTERS_SIZE:
+            _FILTERS.popitem(last=False)
+    _FILTERS.move_to_end(key)
+    return hit[3]
+
+
+def pose_grasps(
+    scene_or_problem,
+    obj=None,
+    pose: np.ndarray | None = None,
+    config: grasplib.GraspConfig | None = None,
+    planner: grasplib.GraspPlanner | None = None,
+    ik: bool = True,
+    max_grasps: int | None = None,
+) -> grasplib.GraspSet:
+    """Grasps usable with the object resting at ``pose`` (see the module docstring).
+
+    Args:
+        scene_or_problem: a :class:`~mjx_reorient.world.problem.Problem` or its
+            :class:`~mjx_reorient.world.scene.Scene`.
+        obj: the object; None means the problem's.
+        pose: (7,) object pose; None means the problem's start pose.
+        config: grasp settings (``max_grasps`` is the cap); default :class:`~.grasps.GraspConfig()`.
+        planner: source of object-frame grasps; default the antipodal planner.
+        ik: also require collision-free IK (False: hand collision filters only).
+        max_grasps: overrides ``config.max_grasps``.
+
+    Returns:
+        World grasps, best first: ``tcp`` (G, 4, 4), ``width`` (G,) [m], ``quality`` (G,) (per
+        pose), ``contacts`` (G, 2, 3) [m] and ``index`` (G,) (row in the object's grasp set).
+        Deterministic for a given ``config.seed``.
+    """
+    cfg = config or grasplib.GraspConfig()
+    problem = getattr(scene_or_problem, "problem", scene_or_problem)
+    if not hasattr(problem, "table") or not hasattr(problem, "clutter"):
+        raise InvalidConfig(
+            f"scene_or_problem: expected a Scene or a Problem, got {type(scene_or_problem).__name__}"
+        )
+    pf = _filter_for(scene_or_problem, obj, cfg, planner)
+    p = problem.start_pose if pose is None else pose
+    return pf.grasps_at(p, ik=ik, max_grasps=max_grasps)
