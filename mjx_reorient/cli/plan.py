@@ -1,15 +1,23 @@
-"""``mjx-reorient solve | check | execute``: plan a problem, validate a plan, run it in physics."""
+"""``mjx-reorient solve | check | execute``: plan a problem, validate a plan, run it in physics.
+
+Exit codes: ``solve`` 0 solved, 3 no solution (the plan file is still written, with its reason),
+2 bad input; ``check`` 0 a valid solution, 1 a plan with errors or without a solution, 2 bad
+input; ``execute`` 0 success in physics, 1 failure or no solution, 2 bad input. A plan file is
+read with the problem and the scene MJCF it names (:func:`~mjx_reorient.motion.plan.load_plan_scene`).
+"""
 
 from __future__ import annotations
 
 import json
 from pathlib import Path
 
-__all__ = ["register"]
+__all__ = ["register", "EXIT_NO_SOLUTION"]
+
+EXIT_NO_SOLUTION = 3
+"""Exit code of ``solve`` when the solver found no solution."""
 
 
 def cmd_solve(args) -> int:
-    from mjx_reorient.motion.plan import save_plan
     from mjx_reorient.search.solvers import SOLVERS, SolverConfig, solve
     from mjx_reorient.world.problem import load_problem
 
@@ -21,8 +29,13 @@ def cmd_solve(args) -> int:
             f"--solver {args.solver!r} is unknown; valid solvers: {sorted(SOLVERS)}"
         )
     cfg = SolverConfig(budget=args.budget, max_grasps=args.max_grasps, seed=args.seed)
-    plan = solve(problem, args.solver, cfg)
-    out = save_plan(plan, args.out, problem)
+    from mjx_reorient.search.batch import PlanWriter
+    from mjx_reorient.search.model import solver_model
+
+    model = solver_model(args.solver, args.model)
+    writer = PlanWriter(args.out, problem)  # the first plan on disk at once, then replaced
+    plan = solve(problem, args.solver, cfg, model=model, on_improvement=writer)
+    out = writer(plan)
     s = plan.stats
     if plan.status == "solved":
         print(
@@ -32,17 +45,23 @@ def cmd_solve(args) -> int:
         )
     else:
         print(f"no_solution: {plan.reason} ({plan.time_s:.2f} s)")
+        kinds = s.get("failures_by_kind")
+        if isinstance(kinds, dict) and kinds:
+            print("failures by kind: " + ", ".join(f"{k} {v}" for k, v in kinds.items()))
     print(f"wrote {out}")
-    return 0
+    return 0 if plan.status == "solved" else EXIT_NO_SOLUTION
 
 
 def cmd_check(args) -> int:
-    from mjx_reorient.motion.plan import check_plan, load_plan
+    from mjx_reorient.motion.check import check_plan
+    from mjx_reorient.motion.plan import load_plan_scene
 
-    plan, problem = load_plan(args.plan)
-    report = check_plan(plan, problem)
+    plan, problem, scene = load_plan_scene(args.plan)
+    report = check_plan(plan, problem, scene=scene)
     if args.json:
         print(json.dumps(report.to_dict(), indent=2))
+    elif report.ok and plan.status != "solved":
+        print(f"no solution to check: the plan has status {plan.status} ({plan.reason})")
     elif report.ok:
         st = report.stats
         print(
@@ -54,23 +73,23 @@ def cmd_check(args) -> int:
     else:
         for e in report.errors:
             print(f"error: {e}")
-    return 0 if report.ok else 1
+    return 0 if report.ok and plan.status == "solved" else 1
 
 
 def cmd_execute(args) -> int:
     from mjx_reorient.motion.execution import ExecConfig, execute_plan
-    from mjx_reorient.motion.plan import load_plan
+    from mjx_reorient.motion.plan import load_plan_scene
 
-    plan, problem = load_plan(args.plan)
+    plan, problem, scene = load_plan_scene(args.plan)
     if plan.status != "solved":
         print(f"nothing to execute: the plan has status {plan.status} ({plan.reason})")
         return 1
-    res = execute_plan(plan, problem, ExecConfig(), video=args.video)
+    res = execute_plan(plan, problem, ExecConfig(), video=args.video, scene=scene)
     print(
         f"{'success' if res.success else 'FAILED'}: final pose error {1000 * res.pos_err:.1f} mm, "
         f"{res.rot_err * 57.29578:.1f} deg; arm hit obstacle: {res.arm_hit_obstacle}; "
         f"object dropped: {res.object_dropped}; {res.sim_time:.1f} s simulated in {res.wall_time:.1f} s"
-        + ("" if res.success else f"; {res.reason}")
+        + ("" if res.success else f"; failed: {', '.join(res.failed_rules)}; {res.reason}")
     )
     if args.json:
         Path(args.json).write_text(json.dumps(res.to_dict(), indent=2))
@@ -80,17 +99,26 @@ def cmd_execute(args) -> int:
 def register(sub) -> None:
     """Add the subcommands to the main parser's subparsers."""
     p = sub.add_parser(
-        "solve", help="plan a problem and write PLAN.json (+ scene and problem beside it)"
+        "solve",
+        help="plan a problem and write PLAN.json (+ scene and problem beside it); exit 3 on no solution",
     )
     p.add_argument("problem", help="problem JSON (format mjx_reorient.problem/1)")
-    p.add_argument("--solver", default="es", help="solver: es (exhaustive, real planning)")
+    p.add_argument(
+        "--solver",
+        default="es",
+        help="es (exhaustive, real planning), anytime (learned prioritized), esce (PCE-priced)",
+    )
+    p.add_argument("--model", default=None, help="model folder (anytime/esce; models/default/)")
     p.add_argument("--budget", type=float, default=60.0, help="time budget in seconds")
     p.add_argument("--max-grasps", type=int, default=6, help="grasps tried per object pose")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--out", required=True, help="output plan path (.json)")
     p.set_defaults(func=cmd_solve)
 
-    p = sub.add_parser("check", help="kinematic validation of a plan against its scene")
+    p = sub.add_parser(
+        "check",
+        help="kinematic validation of a plan against its scene; exit 1 on errors or no solution",
+    )
     p.add_argument("plan")
     p.add_argument("--json", action="store_true", help="print the full report as JSON")
     p.set_defaults(func=cmd_check)
