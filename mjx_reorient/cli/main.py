@@ -14,12 +14,6 @@ import sys
 import time
 from pathlib import Path
 
-# Offscreen rendering (the demo's PNG) through OSMesa where it is installed. Where it is not (a
-# GPU machine), MUJOCO_GL=osmesa would make `import mujoco` itself fail, so leave it unset there.
-if "MUJOCO_GL" not in os.environ and ctypes.util.find_library("OSMesa"):
-    os.environ["MUJOCO_GL"] = "osmesa"
-if "MUJOCO_GL" in os.environ:
-    os.environ.setdefault("PYOPENGL_PLATFORM", os.environ["MUJOCO_GL"])
 import mjx_reorient.xla_flags  # noqa: E402,F401  (before anything imports jax)
 from mjx_reorient.errors import ReorientError  # noqa: E402
 
@@ -115,7 +109,9 @@ def cmd_demo(args) -> int:
     return 0
 
 
-def build_parser() -> argparse.ArgumentParser:
+def build_parser(command: str | None = None) -> argparse.ArgumentParser:
+    """The CLI's parser; with ``command`` only what that subcommand needs is imported (``""``:
+    the overview, every subcommand as a one-line placeholder; None: everything)."""
     parser = argparse.ArgumentParser(
         prog="mjx-reorient",
         description="Plan how a Franka Panda moves an object to a 6-DoF goal pose on a table (MuJoCo/MJX).",
@@ -155,17 +151,56 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--json", action="store_true", help="print as JSON")
     p.set_defaults(func=cmd_candidates)
 
-    for register in _extensions():
+    builtin = set(sub.choices)
+    if command == "":  # the overview (`mjx-reorient --help`): one line per command, no imports
+        for _, commands in _EXTENSION_MODULES:
+            for name, summary in commands.items():
+                sub.add_parser(name, help=summary)
+        return parser
+    if command in builtin:
+        return parser
+    for register in _extensions(command):
         register(sub)
     return parser
 
 
-def _extensions():
-    """Subcommands of later pipeline stages, registered by their modules."""
+_EXTENSION_MODULES = (
+    (
+        "mjx_reorient.cli.plan",
+        {
+            "solve": "plan a problem and write PLAN.json (+ scene and problem beside it)",
+            "check": "kinematic validation of a plan against its scene",
+            "execute": "run a plan in MuJoCo physics; non-zero exit on failure",
+        },
+    ),
+    (
+        "mjx_reorient.cli.labels",
+        {"labels": "generate the PCE dataset: random tcp start/goal poses labelled with plans"},
+    ),
+    (
+        "mjx_reorient.cli.train",
+        {
+            "train": "train stages I-III (PCE, DQN, refinement) and export the model",
+            "eval-pce": "the paper's Table I of a model's PCE",
+            "export": "export a run's networks to a model folder the solver loads without JAX",
+            "sweep": "PCE hyperparameter sweep",
+        },
+    ),
+    ("mjx_reorient.cli.solve_batch", {"solve-batch": "solve every problem file of a folder"}),
+)
+"""Modules of later pipeline stages with the commands each registers and a one-line summary of
+each (shown by ``mjx-reorient --help`` without importing them). Only the module of the command
+being run is imported, since some of them import JAX; a command missing here loads them all."""
+
+
+def _extensions(command: str | None = None):
+    """``register`` functions of the extension modules: those of ``command``, or all of them
+    when it is None or not listed in :data:`_EXTENSION_MODULES`."""
     import importlib
 
+    names = [m for m, cmds in _EXTENSION_MODULES if command is None or command in cmds]
     regs = []
-    for name in ("mjx_reorient.cli.plan", "mjx_reorient.cli.labels", "mjx_reorient.cli.train"):
+    for name in names or [m for m, _ in _EXTENSION_MODULES]:
         try:
             mod = importlib.import_module(name)
         except ModuleNotFoundError as e:
@@ -176,8 +211,38 @@ def _extensions():
     return regs
 
 
+def _command(argv: list[str]) -> str | None:
+    """The subcommand named in ``argv`` ("" when there is none, e.g. ``--help``)."""
+    for a in argv:
+        if not a.startswith("-"):
+            return a
+    return ""
+
+
+_NO_RENDERING = frozenset(
+    ("solve", "solve-batch", "check", "scene", "sample-problem", "candidates", "labels")
+    + ("train", "eval-pce", "export", "sweep")
+)
+"""Commands that never render: they skip the OpenGL set-up, which makes ``import mujoco`` load
+PyOpenGL (about 0.2-0.5 s of start-up)."""
+
+
+def _setup_rendering() -> None:
+    """Offscreen rendering (the demo's PNG, videos) through OSMesa where it is installed. Where it
+    is not (a GPU machine), MUJOCO_GL=osmesa would make `import mujoco` itself fail, so leave it
+    unset there. Must run before mujoco is imported."""
+    if "MUJOCO_GL" not in os.environ and ctypes.util.find_library("OSMesa"):
+        os.environ["MUJOCO_GL"] = "osmesa"
+    if "MUJOCO_GL" in os.environ:
+        os.environ.setdefault("PYOPENGL_PLATFORM", os.environ["MUJOCO_GL"])
+
+
 def main(argv: list[str] | None = None) -> int:
-    parser = build_parser()
+    argv = sys.argv[1:] if argv is None else list(argv)
+    command = _command(argv)
+    if command not in _NO_RENDERING:
+        _setup_rendering()
+    parser = build_parser(command)
     args = parser.parse_args(argv)
     try:
         return int(args.func(args) or 0)

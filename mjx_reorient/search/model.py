@@ -10,7 +10,7 @@ from pathlib import Path
 
 from mjx_reorient.errors import InvalidModel
 
-__all__ = ["DEFAULT_MODEL_DIR", "get_model"]
+__all__ = ["DEFAULT_MODEL_DIR", "get_model", "solver_model"]
 
 DEFAULT_MODEL_DIR = Path(__file__).resolve().parents[2] / "models" / "default"
 """The shipped model (``model.json`` + ``weights.npz``) of the repository."""
@@ -34,3 +34,10 @@ def get_model(model=None):
         hint = " (train one with `make train` or pass --model DIR)" if model is None else ""
         raise InvalidModel(f"model directory {path} not found{hint}")
     return load_model(path)
+
+
+def solver_model(solver: str, model=None):
+    """The model solver ``solver`` needs (:func:`get_model`), or None for one without (ES)."""
+    from mjx_reorient.search.solvers import LEARNED
+
+    return get_model(model) if solver in LEARNED else None
