@@ -147,7 +147,7 @@ def test_bad_input_raises_invalid_config(planner):
 # Pure cores against brute force, with an analytic obstacle (no MuJoCo)
 
 
-def _wall(q, active):
+def _wall(q, active, rows=None):
     """Collides where joint 1 lies in (0.3, 0.5): a slab across the joint space."""
     return (q[:, 0] > 0.3) & (q[:, 0] < 0.5) & active
 
@@ -165,14 +165,15 @@ def test_packed_edge_check_matches_brute_force(edges):
     b[:, 0] = [e[1] for e in edges]
     n = np.array([e[2] for e in edges], np.int32)
     active = np.array([True, True, True, True, False, True])
+    rows = jnp.arange(6, dtype=jnp.int32)
     got = np.asarray(
         bp.check_edges_packed(
-            _wall, jnp.asarray(a), jnp.asarray(b), jnp.asarray(n), jnp.asarray(active), 16
+            _wall, jnp.asarray(a), jnp.asarray(b), jnp.asarray(n), jnp.asarray(active), rows, 16
         )
     )
     first = np.asarray(
         bp.check_segments(
-            _wall, jnp.asarray(a), jnp.asarray(b), jnp.asarray(n), 12, jnp.asarray(active)
+            _wall, jnp.asarray(a), jnp.asarray(b), jnp.asarray(n), 12, jnp.asarray(active), rows
         )
     )
     for i in range(6):
@@ -241,3 +242,129 @@ def test_results_do_not_depend_on_the_batch_size(checker, queries, result):
     again = other.plan(*queries, seed=0)
     assert np.array_equal(again.cost, result.cost)
     assert np.array_equal(again.iterations, result.iterations)
+
+
+# ---------------------------------------------------------------------------------------------
+# Compaction, many scenes, carried objects, the MuJoCo C audit
+
+
+def test_compacted_tail_gives_the_same_labels(checker, queries, result):
+    """Compaction moves slots into smaller batches and never changes them: the same labels.
+
+    The same RNG stream and the same decisions (iterations, waypoints, costs); the waypoints
+    agree to float32 round-off (XLA may vectorize a row's arithmetic differently per shape).
+    """
+    cfg = replace(CFG, compact_min=2)
+    pl = bp.BatchedPlanner(bp.mujoco_check_fn(checker), cfg)
+    again = pl.plan(*queries, seed=0)
+    assert len(pl.last_slot_batches) > 1 and pl.last_slot_batches[0] == CFG.batch_size
+    assert min(pl.last_slot_batches) < CFG.batch_size
+    for k in ("success", "status", "iterations", "lengths", "cost", "path_len"):
+        assert np.array_equal(getattr(again, k), getattr(result, k)), k
+    err = np.abs(again.paths - result.paths).max()
+    assert err < 1e-5, err
+
+
+@pytest.fixture(scope="module")
+def second(scene):
+    """A second scene and its checker (other clutter)."""
+    s = Scene(sample_problem(1))
+    return s, CollisionChecker(s)
+
+
+def test_queries_of_two_scenes_in_one_batch_equal_separate_runs(checker, second, queries):
+    qs, qg = queries
+    _, ck2 = second
+    q2s, q2g = _free(ck2, np.random.default_rng(3), 4), _free(ck2, np.random.default_rng(4), 4)
+    both = bp.BatchedPlanner(bp.mujoco_check_fn([checker, ck2]), CFG)
+    ids = np.arange(len(qs) + 4)
+    r = both.plan(
+        np.concatenate([qs, q2s]),
+        np.concatenate([qg, q2g]),
+        seed=5,
+        query_ids=ids,
+        scene_id=np.r_[np.zeros(len(qs), int), np.ones(4, int)],
+    )
+    a = bp.BatchedPlanner(bp.mujoco_check_fn(checker), CFG).plan(
+        qs, qg, seed=5, query_ids=ids[: len(qs)]
+    )
+    b = bp.BatchedPlanner(bp.mujoco_check_fn(ck2), CFG).plan(
+        q2s, q2g, seed=5, query_ids=ids[len(qs) :]
+    )
+    for k in ("success", "status", "iterations", "cost"):
+        assert np.array_equal(getattr(r, k), np.r_[getattr(a, k), getattr(b, k)]), k
+    for i in range(4):
+        if r.success[len(qs) + i]:
+            assert ck2.check_path(r.path(len(qs) + i)) if hasattr(ck2, "check_path") else True
+
+
+def _grasp(checker, q):
+    """A carried box-like object: the scene's object held 12 cm below the tcp."""
+    t = np.eye(4)
+    t[2, 3] = 0.12
+    return t
+
+
+def test_carrying_queries_avoid_collisions_of_the_held_object(scene, checker, queries):
+    qs, qg = queries
+    n = len(qs)
+    att = np.tile(_grasp(checker, qs[0]), (n, 1, 1))
+    carry = np.ones(n, bool)
+    pl = bp.BatchedPlanner(bp.mujoco_check_fn(checker), CFG)
+    r = pl.plan(qs, qg, seed=1, attach_T=att, carrying=carry, finger=0.02)
+    checker.set_attached(att[0], 0.04)
+    try:
+        for i in range(n):
+            held_ok = checker.is_valid(qs[i]) and checker.is_valid(qg[i])
+            if not held_ok:
+                assert r.status[i] == bp.Status.ENDPOINT_COLLISION
+            if r.success[i]:
+                dense = costs.resample_path(r.path(i), 0.01)
+                assert checker.is_valid_batch(dense).all()
+    finally:
+        checker.release(finger_opening=checker.finger_opening)
+    assert checker.holding is False
+    # The same queries with the hand empty are a different problem: some answer differs.
+    empty = pl.plan(qs, qg, seed=1)
+    assert not np.array_equal(empty.status, r.status) or not np.array_equal(empty.cost, r.cost)
+
+
+def test_bad_context_raises_invalid_config(planner, queries):
+    qs, qg = queries
+    with pytest.raises(InvalidConfig, match="attach_T"):
+        planner.plan(qs, qg, carrying=np.ones(len(qs), bool))
+    with pytest.raises(InvalidConfig, match="scene_id"):
+        planner.plan(qs, qg, scene_id=-np.ones(len(qs), int))
+    with pytest.raises(InvalidConfig, match="carrying"):
+        planner.plan(qs, qg, carrying=np.ones(3, bool), attach_T=np.tile(np.eye(4), (3, 1, 1)))
+
+
+def test_audit_passes_planned_paths_and_catches_a_planted_collision(result, checker, queries):
+    rep = bp.audit_paths(result, checker, n=100, seed=0)
+    assert rep.n_audited == int(result.success.sum()) and rep.n_invalid == 0
+    # Plant a collision: route one returned path through a configuration MuJoCo C rejects.
+    rng = np.random.default_rng(11)
+    bad = None
+    while bad is None:
+        q = rng.uniform(JOINT_LOWER, JOINT_UPPER, size=(64, 7))
+        hit = ~checker.is_valid_batch(q, exact=True)
+        bad = q[np.argmax(hit)] if hit.any() else None
+    i = int(np.flatnonzero(result.success)[0])
+    planted = replace(result, paths=result.paths.copy())
+    ln = int(result.lengths[i])
+    planted.paths[i, 1:ln] = np.r_[[bad], planted.paths[i, 1 : ln - 1]]
+    planted.paths[i, ln - 1] = result.paths[i, ln - 1]
+    rep = bp.audit_paths(planted, checker, n=100, seed=0)
+    assert rep.n_invalid == 1 and rep.invalid == [i] and rep.disagreement > 0
+
+
+def test_compile_cache_folder_follows_the_environment(monkeypatch, tmp_path):
+    from mjx_reorient.batch import compile_cache
+
+    monkeypatch.delenv("JAX_COMPILATION_CACHE_DIR", raising=False)
+    monkeypatch.setenv(compile_cache.ENV, str(tmp_path))
+    assert compile_cache.cache_dir() == str(tmp_path)
+    monkeypatch.setenv(compile_cache.ENV, "off")
+    assert compile_cache.cache_dir() is None
+    monkeypatch.delenv(compile_cache.ENV)
+    assert compile_cache.cache_dir() == str(compile_cache.DEFAULT_DIR)

@@ -1,68 +1,84 @@
 """A vectorized RRT-Connect that solves many joint-space planning queries at once (PCE labels).
 
-Every collision check goes through ONE batched function ``check_fn(Q, active) -> collides``
-(``Q`` (N, 7) arm configurations in [rad], ``active`` (N,) bool, result (N,) bool, True = in
-collision; rows with ``active == False`` are padding and must come back False), a
-:class:`CheckFn` whose parameters (a scene index, kernel arrays) are an argument of the jitted
-planner. Two backends build it:
+Contract (what the label pipeline calls)::
 
-* :func:`mujoco_check_fn` (CPU): MuJoCo C through a host callback into
-  ``CollisionChecker.is_valid_batch``; only the active rows are checked, so padding is free.
-* :func:`kernel_check_fn` (GPU): a jittable sphere kernel (``collision_mjx.check_config``)
-  vmapped over the rows, in blocks of ``block`` rows to bound memory.
+    planner = BatchedPlanner(make_check_fn([scene_0, ..., scene_k], "gpu"), BatchedPlannerConfig())
+    res = planner.plan(q_start (N, 7), q_goal (N, 7), seed=0, query_ids=(N,),
+                       scene_id=(N,), attach_T=(N, 4, 4), carrying=(N,), object_id=(N,),
+                       finger=(N,))
+    res.success (N,) bool, res.cost (N,) (0.1 * path_len, 20 on failure), res.path_len (N,),
+    res.paths (N, L, 7) padded by the last waypoint, res.lengths (N,), res.status (N,)
 
-The same jitted planner runs on both. A call to :meth:`BatchedPlanner.plan` runs four jitted
-stages on the device:
+* ``scene_id``: the scene of each query (the checker's list: one ``CollisionChecker`` per scene
+  on the CPU, one stacked kernel on the GPU); all scenes of a run share one batch and one
+  compiled planner.
+* ``carrying``: the object moves with the tcp at ``attach_T`` (tcp -> object, [m]); False: the
+  hand is empty and the object rests where its scene has it. ``object_id`` picks the carried
+  geometry on the GPU (default: the scene's own object; the CPU carries the scene's own).
+* ``finger``: opening of each finger joint [m] (default the backend's, fingers open).
+* Every returned path passed the dense re-check on the device at ``validate_resolution`` with the
+  planner's own checker and padding; :func:`~mjx_reorient.batch.validation.audit_paths` has
+  MuJoCo C audit a sample of them.
+* A query's result depends only on the seed, its id, its start/goal and its context, not on the
+  batch, the other queries, the compaction or the number of devices.
 
-1. *Straight lines*: the start, the goal and the straight start-goal segment of every query are
-   checked, the segment coarsely and then at ``validate_resolution`` (packed into a flat buffer,
-   so each costs only its own points). A query whose start or
-   goal collides fails at once; one whose line is free is solved with the 2-waypoint path.
-2. *RRT-Connect* over ``batch_size`` query slots: fixed-capacity trees (B, 2, C, 7) with parent
-   indices, uniform samples within the joint limits, brute-force nearest neighbours, an extend step
-   of at most ``step`` [rad] (the free prefix is kept when it is blocked) and a greedy connect of
-   the other tree of at most ``connect_max`` [rad] per iteration, every edge checked at interpolated
-   configurations ``resolution`` apart in one batched call. Every ``refill_every`` iterations the
-   finished slots hand their paths out (ancestor look-up by pointer doubling) and take the next
-   queries from a queue on the device, so no slot waits for the slowest query. A query still
-   unsolved after ``max_iters`` iterations fails.
-3. *Shortcutting*: ``shortcut_rounds`` rounds of random shortcuts, vertex-to-vertex and between
-   random points along the path, each checked in one batched call.
-4. *Validation*: every edge of every path is re-checked at ``validate_resolution`` [rad] (0.01)
-   with the same checker; a query whose path fails is planned again with a fresh key (RRT only, at
-   most ``max_attempts`` times) and otherwise reported failed; it is never returned as valid.
+Every collision check goes through one batched :class:`~mjx_reorient.batch.backends.CheckFn`
+(:mod:`~mjx_reorient.batch.backends`). A call runs these jitted stages on the device(s):
 
-Randomness is per query: the key of query ``i`` is ``fold_in(key, query_ids[i])``, split for
-every draw. A query's result therefore depends only on the key, its id and its start/goal, not on
-the batch size, the other queries or the refill schedule (the collision checks are exact per
-configuration). That makes the queries data parallel: with a ``mesh`` (``sharding.query_mesh``)
-the queue is split over the mesh's devices and every stage runs per device under ``shard_map``,
-with ``batch_size`` slots on each device, and the results equal those of one device. Costs are
-the paper's (:mod:`mjx_reorient.motion.costs`), computed on the host in float64 from the returned paths.
+1. *Straight lines* (:func:`~mjx_reorient.batch.validation.straight_stage`): start, goal and the
+   straight segment of every query; a query whose start or goal collides fails at once, one
+   whose line is free is solved with the 2-waypoint path.
+2. *RRT-Connect* (:mod:`~mjx_reorient.batch.rrt`) over ``batch_size`` refilled slots, then, once
+   the queue is empty, over compacted power-of-two batches down to ``compact_min`` slots.
+3. *Shortcutting* (:mod:`~mjx_reorient.batch.shortcut`).
+4. *Validation* (:func:`~mjx_reorient.batch.validation.validate_stage`): a query whose path fails
+   is planned again with a fresh key (RRT only, at most ``max_attempts`` times) and otherwise
+   reported failed; it is never returned as valid.
+
+With a ``mesh`` (``sharding.query_mesh``) the queue is split over the mesh's devices and every
+stage runs per device under ``shard_map``, with ``batch_size`` slots on each device; the results
+equal those of one device. Costs are the paper's (:mod:`mjx_reorient.motion.costs`), computed on
+the host in float64 from the returned paths. JAX's persistent compilation cache is switched on
+when this module is imported (:mod:`~mjx_reorient.batch.compile_cache`).
 """
 
 from __future__ import annotations
 
 import contextlib
 import math
-import threading
 import time
-from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Any, NamedTuple
 
 import jax
 import jax.numpy as jnp
 import numpy as np
-from jax.experimental.buffer_callback import buffer_callback
 
-from mjx_reorient.batch import sharding
+from mjx_reorient.batch import compile_cache, rrt, sharding
+from mjx_reorient.batch.backends import (
+    CheckFn,
+    QueryContext,
+    kernel_check_fn,
+    make_check_fn,
+    mujoco_check_fn,
+    resolve_backend,
+)
+from mjx_reorient.batch.edges import check_edges_packed, check_segments, check_segments_refined
+from mjx_reorient.batch.shortcut import shortcut_stage
+from mjx_reorient.batch.validation import (
+    audit_paths,
+    dense_path_valid,
+    straight_stage,
+    validate_stage,
+)
 from mjx_reorient.errors import InvalidConfig
 from mjx_reorient.motion import costs
-from mjx_reorient.world.robot import FINGER_MAX, JOINT_LOWER, JOINT_UPPER
+from mjx_reorient.world.robot import JOINT_LOWER, JOINT_UPPER
+
+compile_cache.enable()
 
 __all__ = [
     "CheckFn",
+    "QueryContext",
     "BatchedPlannerConfig",
     "BatchedPlanResult",
     "BatchedPlanner",
@@ -75,33 +91,9 @@ __all__ = [
     "check_edges_packed",
     "check_segments_refined",
     "dense_path_valid",
+    "audit_paths",
     "path_lengths_and_costs",
 ]
-
-
-class CheckFn(NamedTuple):
-    """The one batched collision checker: ``fn(params, Q, active) -> collides``.
-
-    ``Q`` (N, 7) float32 arm configurations in [rad], ``active`` (N,) bool (False rows are padding
-    and come back False), result (N,) bool, True = in collision. ``params`` is a pytree handed to
-    the jitted planner as an argument, so another scene of the same shapes (a scene index on the
-    CPU backend, kernel arrays on the GPU) reuses the compiled planner.
-    """
-
-    fn: Callable
-    """``fn(params, Q, active) -> (N,) bool``; jittable."""
-    params: Any
-    """Pytree of arrays passed to ``fn``."""
-    backend: str = "custom"
-    """``"cpu"`` (MuJoCo C), ``"gpu"`` (sphere kernel) or ``"custom"``."""
-
-    def __call__(self, q, active):
-        return self.fn(self.params, q, active)
-
-    @staticmethod
-    def from_function(f: Callable) -> CheckFn:
-        """Wrap a jittable ``f(Q, active) -> collides`` without parameters."""
-        return CheckFn(lambda _p, q, a: f(q, a), jnp.zeros((), jnp.int32))
 
 
 class Status:
@@ -152,6 +144,9 @@ class BatchedPlannerConfig:
     """Plans per query when a path fails the dense check (later ones use RRT with a new key)."""
     check_block: int = 65536
     """Most configurations per packed collision call (straight lines, validation); >= 2048."""
+    compact_min: int = 64
+    """Smallest slot batch of the compacted RRT tail: once the queue is empty the running slots
+    move into ``batch_size / 2**k`` slots, not below this; 0 switches compaction off."""
 
     def __post_init__(self):
         ints = (
@@ -193,6 +188,10 @@ class BatchedPlannerConfig:
             raise InvalidConfig(
                 f"BatchedPlannerConfig.validate_resolution ({self.validate_resolution}) must be <= "
                 f"resolution ({self.resolution})"
+            )
+        if not isinstance(self.compact_min, (int, np.integer)) or self.compact_min < 0:
+            raise InvalidConfig(
+                f"BatchedPlannerConfig.compact_min must be an integer >= 0, got {self.compact_min!r}"
             )
         if not isinstance(self.check_block, (int, np.integer)) or self.check_block < 2048:
             raise InvalidConfig(
@@ -260,734 +259,6 @@ class BatchedPlanResult:
         }
 
 
-# ----------------------------------------------------------------------------------------------
-# Collision-check backends
-
-
-def mujoco_check_fn(checkers, lower=JOINT_LOWER, upper=JOINT_UPPER) -> CheckFn:
-    """The CPU backend: MuJoCo C through a host callback.
-
-    Args:
-        checkers: one object, or a list of them, with ``is_valid_batch(Q (M, 7) float64) -> (M,)
-            bool`` (True = free), e.g. ``mjx_reorient.motion.collision.CollisionChecker``. ``params`` is
-            the index of the checker to use (0 by default; pass another to ``plan``).
-        lower, upper: (7,) joint limits in [rad]; the float32 configurations are clipped into them
-            (float32 round-off can put a configuration at a limit 1e-7 rad outside it).
-
-    Returns:
-        A :class:`CheckFn`; only rows with ``active`` set reach MuJoCo.
-
-    On CPU devices the call is a ``buffer_callback`` that hands MuJoCo XLA's own host buffers;
-    ``jax.pure_callback`` (used on other platforms) first copies its arguments onto CPU device 0,
-    and with several CPU devices (a sharded planner) that copy can wait forever behind device 0's
-    own computation. The callbacks of a sharded planner's devices run concurrently on host
-    threads, while a checker owns one ``MjData`` (and a ``mujoco.batch``, multithreaded itself),
-    so calls into a checker are serialized by a lock.
-    """
-    checkers = list(checkers) if isinstance(checkers, (list, tuple)) else [checkers]
-    locks = [threading.Lock() for _ in checkers]
-    lo = np.asarray(lower, dtype=np.float64)
-    hi = np.asarray(upper, dtype=np.float64)
-
-    def host(index, q, active):
-        q = np.asarray(q)
-        active = np.asarray(active, dtype=bool)
-        out = np.zeros(len(q), dtype=bool)
-        idx = np.flatnonzero(active)
-        if len(idx):
-            i = int(index)
-            qa = np.clip(q[idx].astype(np.float64), lo, hi)
-            with locks[i]:
-                valid = np.asarray(checkers[i].is_valid_batch(qa), dtype=bool)
-            out[idx] = ~valid
-        return out
-
-    def host_into(_ctx, out, index, q, active):
-        np.asarray(out)[...] = host(np.asarray(index), np.asarray(q), np.asarray(active))
-
-    def fn(index, q, active):
-        shape = jax.ShapeDtypeStruct((q.shape[0],), jnp.bool_)
-        on_cpu = buffer_callback(host_into, shape, vmap_method="sequential")
-
-        def elsewhere(i, x, a):
-            return jax.pure_callback(host, shape, i, x, a, vmap_method="sequential")
-
-        return jax.lax.platform_dependent(index, q, active, cpu=on_cpu, default=elsewhere)
-
-    return CheckFn(fn, jnp.zeros((), jnp.int32), "cpu")
-
-
-def kernel_check_fn(
-    check_config, params, finger: float = FINGER_MAX, chunk: int = 16384, compact: bool = True
-) -> CheckFn:
-    """The GPU backend: a jittable per-configuration kernel vmapped over the rows.
-
-    With ``compact`` the active rows are gathered to the front and only ``ceil(n_active / chunk)``
-    chunks of ``chunk`` rows are evaluated (a loop with a data-dependent trip count), so the cost
-    follows the real work: padding rows, finished query slots and points beyond a short edge cost
-    nothing, as they do on the CPU backend.
-
-    Args:
-        check_config: ``check_config(params, q (7,), finger, attach_T) -> (collides, signed_distance)``
-            (``mjx_reorient.batch.collision_mjx.check_config``).
-        params: the kernel's parameter pytree (``collision_mjx.make_sphere_kernel(scene)``).
-        finger: opening of each finger in [m] during the motion.
-        chunk: rows evaluated per kernel call (bounds memory).
-        compact: skip inactive rows (else every row is evaluated, in ``lax.map`` chunks).
-
-    Returns:
-        A :class:`CheckFn` whose ``params`` are the kernel's arrays.
-    """
-
-    def fn(p, q, active):
-        one = jax.vmap(lambda x: check_config(p, x, finger, None)[0])
-        n = q.shape[0]
-        c = min(chunk, n)
-        nb = -(-n // c)
-        if not compact:
-            pad = nb * c - n
-            qp = jnp.concatenate([q, jnp.broadcast_to(q[:1], (pad, q.shape[1]))]) if pad else q
-            out = jax.lax.map(one, qp.reshape(nb, c, q.shape[1])).reshape(-1)[:n]
-            return out & active
-        idx = jnp.nonzero(active, size=nb * c, fill_value=0)[0]
-        n_act = jnp.sum(active)
-        qc = q[idx]
-
-        def body(i, out):
-            seg = jax.lax.dynamic_slice_in_dim(qc, i * c, c)
-            return jax.lax.dynamic_update_slice_in_dim(out, one(seg), i * c, 0)
-
-        out = jax.lax.fori_loop(0, (n_act + c - 1) // c, body, jnp.zeros(nb * c, bool))
-        live = jnp.arange(nb * c) < n_act
-        res = jnp.zeros(n, bool).at[jnp.where(live, idx, n)].set(out, mode="drop")
-        return res & active
-
-    return CheckFn(fn, params, "gpu")
-
-
-def resolve_backend(backend: str = "auto") -> str:
-    """``"cpu"`` or ``"gpu"``; ``"auto"`` is ``"gpu"`` when ``jax.default_backend()`` is a GPU.
-
-    Raises:
-        InvalidConfig: an unknown backend name.
-    """
-    if backend == "auto":
-        return "gpu" if jax.default_backend() in ("gpu", "cuda", "rocm") else "cpu"
-    if backend not in ("cpu", "gpu"):
-        raise InvalidConfig(f"backend: {backend!r} not known; valid backends: 'auto', 'cpu', 'gpu'")
-    return backend
-
-
-def make_check_fn(
-    scene,
-    backend: str = "auto",
-    padding: float | None = None,
-    finger: float = FINGER_MAX,
-) -> CheckFn:
-    """Build the collision backend for ``scene``: ``"cpu"`` (MuJoCo C), ``"gpu"`` (sphere kernel).
-
-    Args:
-        scene: the :class:`~mjx_reorient.world.scene.Scene`; the object rests where ``scene.data`` has
-            it and counts as an obstacle.
-        backend: ``"cpu"``, ``"gpu"`` or ``"auto"`` (:func:`resolve_backend`).
-        padding: safety padding in [m]; default: each backend's own default.
-        finger: opening of each finger in [m] (both backends), fingers open by default.
-
-    Raises:
-        InvalidConfig: an unknown backend name.
-    """
-    backend = resolve_backend(backend)
-    if backend == "cpu":
-        from mjx_reorient.motion import collision
-
-        pad = collision.DEFAULT_PADDING if padding is None else padding
-        return mujoco_check_fn(
-            collision.CollisionChecker(scene, padding=pad, finger_opening=2 * finger)
-        )
-    from mjx_reorient.batch import collision_mjx
-
-    kw = {} if padding is None else {"padding": padding}
-    params = collision_mjx.make_sphere_kernel(scene, **kw)
-    return kernel_check_fn(collision_mjx.check_config, params, finger)
-
-
-# ----------------------------------------------------------------------------------------------
-# Pure JAX cores
-
-
-def check_segments(check_fn: CheckFn, a, b, n, k_max: int, active, include_start: bool = False):
-    """Check S segments at ``n`` equal intervals each, in one batched call.
-
-    The points are ``a + (k / n) (b - a)`` for ``k = 1..n`` (``k = 0..n`` with ``include_start``).
-
-    Args:
-        check_fn: the batched checker.
-        a, b: (S, 7) segment ends.
-        n: (S,) int32 intervals per segment, 1 <= n <= k_max.
-        k_max: static upper bound of ``n``.
-        active: (S,) bool; inactive segments are not checked.
-        include_start: also check ``a`` itself.
-
-    Returns:
-        (S,) int32: the first colliding ``k``, or ``n + 1`` when every point is free.
-    """
-    k0 = 0 if include_start else 1
-    ks = jnp.arange(k0, k_max + 1, dtype=jnp.int32)
-    s = a.shape[0]
-    mask = active[:, None] & (ks[None, :] <= n[:, None])
-    t = jnp.minimum(ks[None, :] / jnp.maximum(n[:, None], 1), 1.0)
-    pts = a[:, None, :] + t[..., None] * (b - a)[:, None, :]
-    coll = check_fn(pts.reshape(-1, a.shape[1]), mask.reshape(-1)).reshape(s, ks.shape[0]) & mask
-    first = ks[jnp.argmax(coll, axis=1)]
-    return jnp.where(coll.any(axis=1), first, n + 1)
-
-
-def _refine(m, skip: int):
-    """Index ``k`` of the ``m``-th point (1-based) of a ``skip``-fold refinement that leaves out the
-    multiples of ``skip`` (the points a coarse pass checked already)."""
-    return m + (m - 1) // (skip - 1)
-
-
-def check_segments_refined(check_fn: CheckFn, a, b, n, k_max: int, active, skip: int):
-    """Second, fine pass over segments a coarse pass of ``n`` intervals found free.
-
-    Checks the points ``a + (k / (skip n)) (b - a)`` for ``k = 1..skip n - 1`` that are not
-    multiples of ``skip``, so both passes together check every ``k / (skip n)``.
-
-    Args:
-        a, b: (S, 7) segment ends.
-        n: (S,) int32 coarse intervals, 1 <= n <= k_max.
-        k_max: static upper bound of ``n``.
-        active: (S,) bool segments to check.
-        skip: refinement factor >= 2.
-
-    Returns:
-        (S,) bool, True when a fine point collides.
-    """
-    ms = jnp.arange(1, (skip - 1) * k_max + 1, dtype=jnp.int32)
-    s = a.shape[0]
-    mask = active[:, None] & (ms[None, :] <= (skip - 1) * n[:, None])
-    t = _refine(ms, skip)[None, :] / (skip * jnp.maximum(n[:, None], 1))
-    t = jnp.minimum(t, 1.0)
-    pts = a[:, None, :] + t[..., None] * (b - a)[:, None, :]
-    coll = check_fn(pts.reshape(-1, a.shape[1]), mask.reshape(-1)).reshape(s, ms.shape[0]) & mask
-    return coll.any(axis=1)
-
-
-def check_edges_packed(check_fn: CheckFn, a, b, n, active, capacity: int, skip: int = 0):
-    """Check E edges (points ``k = 1..n``) packed densely into calls of ``capacity`` points.
-
-    Each pass takes the unchecked edges in order while their points fit; an edge is always checked
-    whole in one pass, so the result of an edge does not depend on the others.
-
-    Args:
-        a, b: (E, 7) edge ends.
-        n: (E,) int32 intervals per edge, 1 <= n and n * max(1, skip - 1) <= capacity.
-        active: (E,) bool edges to check.
-        capacity: static points per collision call.
-        skip: 0 checks ``k / n`` for ``k = 1..n``; ``skip >= 2`` is the fine pass after a coarse
-            one: the points ``k / (skip n)``, ``k = 1..skip n - 1``, that are not multiples of
-            ``skip``.
-
-    Returns:
-        (E,) bool, True when some point of the edge collides (False for inactive edges).
-    """
-    e = a.shape[0]
-    div = n * skip if skip else n
-    n = jnp.where(active, n * (skip - 1) if skip else n, 0)
-    f = jnp.arange(capacity, dtype=jnp.int32)
-
-    def cond(c):
-        todo, _ = c
-        return todo.any()
-
-    def body(c):
-        todo, blocked = c
-        cum = jnp.cumsum(jnp.where(todo, n, 0))
-        take = todo & (cum <= capacity)
-        ni = jnp.where(take, n, 0)
-        cum_t = jnp.cumsum(ni)
-        total = cum_t[-1]
-        edge = jnp.clip(jnp.searchsorted(cum_t, f, side="right"), 0, e - 1)
-        k = f - (cum_t[edge] - ni[edge]) + 1
-        if skip:
-            k = _refine(k, skip)
-        t = jnp.minimum(k / jnp.maximum(div[edge], 1), 1.0)
-        pts = a[edge] + t[:, None] * (b[edge] - a[edge])
-        valid = f < total
-        coll = check_fn(pts, valid) & valid
-        hit = jnp.zeros(e, bool).at[edge].max(coll)
-        return todo & ~take, blocked | hit
-
-    _, blocked = jax.lax.while_loop(cond, body, (active & (n > 0), jnp.zeros(e, bool)))
-    return blocked
-
-
-def _n_intervals(length, res, k_max):
-    return jnp.clip(jnp.ceil(length / res), 1, k_max).astype(jnp.int32)
-
-
-EMPTY, RUNNING, SOLVED, FAILED = 0, 1, 2, 3
-
-
-class _Slots(NamedTuple):
-    """The B RRT-Connect slots: tree 0 grows from the start, tree 1 from the goal."""
-
-    nodes: jax.Array  # (B, 2, C, 7)
-    parent: jax.Array  # (B, 2, C) int32, root's parent is itself
-    depth: jax.Array  # (B, 2, C) int32
-    count: jax.Array  # (B, 2) int32
-    key: jax.Array  # (B, 2) uint32 raw key data
-    it: jax.Array  # (B,) int32 iterations done
-    qid: jax.Array  # (B,) int32 queue position, -1 = none
-    status: jax.Array  # (B,) int32
-    conn: jax.Array  # (B, 2) int32 connecting node of each tree
-
-
-def _nearest(tree, count, q):
-    """Index (B,) of the node of ``tree`` (B, C, 7) nearest to ``q`` (B, 7) among ``count``."""
-    d2 = jnp.sum((tree - q[:, None, :]) ** 2, axis=-1)
-    idx = jnp.arange(tree.shape[1])
-    d2 = jnp.where(idx[None, :] < count[:, None], d2, jnp.inf)
-    return jnp.argmin(d2, axis=1).astype(jnp.int32)
-
-
-def _add_node(st: _Slots, tree, q, parent, mask) -> tuple[_Slots, jax.Array]:
-    b = jnp.arange(st.nodes.shape[0])
-    cap = st.nodes.shape[2]
-    idx = st.count[b, tree]
-    mask = mask & (idx < cap)
-    w = jnp.where(mask, idx, cap)  # out of bounds -> dropped
-    nodes = st.nodes.at[b, tree, w].set(q, mode="drop")
-    par = st.parent.at[b, tree, w].set(parent, mode="drop")
-    dep = st.depth.at[b, tree, w].set(st.depth[b, tree, parent] + 1, mode="drop")
-    count = st.count.at[b, tree].add(mask.astype(jnp.int32))
-    return st._replace(nodes=nodes, parent=par, depth=dep, count=count), mask
-
-
-def _steer(tree, count, target, max_step: float, res: float, k_max: int):
-    """Steer from the nearest node of ``tree`` (B, C, 7) towards ``target`` (B, 7).
-
-    Returns ``(near (B,), q_near (B, 7), q_tgt (B, 7), n_intervals (B,), scale (B,))``: the
-    nearest node among the first ``count`` (B,), the point at most ``max_step`` [rad] from it
-    towards the target, the number of check intervals at ``res`` (at most ``k_max``), and the
-    fraction of the way to the target that ``q_tgt`` covers (1 when the target is in reach).
-    """
-    near = _nearest(tree, count, target)
-    q_near = tree[jnp.arange(tree.shape[0]), near]
-    d = target - q_near
-    dist = jnp.linalg.norm(d, axis=1)
-    scale = jnp.minimum(1.0, max_step / jnp.maximum(dist, 1e-9))
-    return near, q_near, q_near + scale[:, None] * d, _n_intervals(dist * scale, res, k_max), scale
-
-
-def _rrt_iteration(st: _Slots, cfg: BatchedPlannerConfig, check_fn, lower, upper) -> _Slots:
-    """One RRT-Connect iteration of every running slot (extend one tree, connect the other)."""
-    bsz = st.nodes.shape[0]
-    b = jnp.arange(bsz)
-    k_e = int(math.ceil(cfg.step / cfg.resolution - 1e-9))
-    k_c = int(math.ceil(cfg.connect_max / cfg.resolution - 1e-9))
-    running = st.status == RUNNING
-    keys = jax.vmap(lambda k: jax.random.split(jax.random.wrap_key_data(k)))(st.key)
-    new_key = jax.random.key_data(keys[:, 0])
-    u = jax.vmap(lambda k: jax.random.uniform(k, (7,)))(keys[:, 1])
-    q_rand = lower + (upper - lower) * u
-
-    ta = st.it % 2
-    tb = 1 - ta
-    near_a, q_near, q_tgt, n1, _ = _steer(
-        st.nodes[b, ta], st.count[b, ta], q_rand, cfg.step, cfg.resolution, k_e
-    )
-    free1 = check_segments(check_fn, q_near, q_tgt, n1, k_e, running) - 1
-    q_new = q_near + (free1 / n1)[:, None] * (q_tgt - q_near)
-    new_idx = st.count[b, ta]
-    st, added = _add_node(st, ta, q_new, near_a, running & (free1 > 0))
-
-    near_b, q_nb, q_tgt2, n2, scale2 = _steer(
-        st.nodes[b, tb], st.count[b, tb], q_new, cfg.connect_max, cfg.resolution, k_c
-    )
-    first2 = check_segments(check_fn, q_nb, q_tgt2, n2, k_c, added)
-    reached = added & (first2 > n2) & (scale2 >= 1.0)
-    free2 = first2 - 1
-    q_new2 = q_nb + (free2 / n2)[:, None] * (q_tgt2 - q_nb)
-    st, _ = _add_node(st, tb, q_new2, near_b, added & ~reached & (free2 > 0))
-
-    conn = st.conn.at[b, ta].set(jnp.where(reached, new_idx, st.conn[b, ta]))
-    conn = conn.at[b, tb].set(jnp.where(reached, near_b, conn[b, tb]))
-    it = st.it + running.astype(jnp.int32)
-    status = jnp.where(
-        reached, SOLVED, jnp.where(running & (it >= cfg.max_iters), FAILED, st.status)
-    )
-    return st._replace(
-        key=jnp.where(running[:, None], new_key, st.key), it=it, status=status, conn=conn
-    )
-
-
-def _ancestors(parent, leaf, dist, nbits: int):
-    """Ancestor of ``leaf`` at distance ``dist`` (P,) in a tree given by ``parent`` (C,)."""
-    cur = jnp.full(dist.shape, leaf, dtype=jnp.int32)
-    jump = parent
-    for k in range(nbits):
-        cur = jnp.where((dist >> k) & 1, jump[cur], cur)
-        jump = jump[jump]
-    return cur
-
-
-def _extract_path(nodes, parent, depth, conn, p_max: int):
-    """Root-to-root path (P, 7) and its waypoint count through the connecting nodes of one slot."""
-    nbits = max(1, int(math.ceil(math.log2(nodes.shape[1] + 1))))
-    d0 = depth[0, conn[0]]
-    d1 = depth[1, conn[1]]
-    p = jnp.arange(p_max, dtype=jnp.int32)
-    anc0 = _ancestors(parent[0], conn[0], jnp.clip(d0 - p, 0), nbits)
-    anc1 = _ancestors(parent[1], conn[1], jnp.clip(p - d0 - 1, 0), nbits)
-    path = jnp.where((p <= d0)[:, None], nodes[0, anc0], nodes[1, anc1])
-    length = d0 + d1 + 2
-    path = jnp.where((p < length)[:, None], path, path[length - 1])
-    return path, length
-
-
-def _compact(path, length, keep):
-    """Keep the waypoints where ``keep`` (P,) holds, in order; pad with the last one."""
-    p = jnp.arange(path.shape[0])
-    keep = keep & (p < length)
-    new_len = jnp.sum(keep)
-    order = jnp.argsort(jnp.where(keep, p, path.shape[0] + p))
-    out = path[order]
-    out = jnp.where((p < new_len)[:, None], out, out[jnp.maximum(new_len - 1, 0)])
-    return out, new_len.astype(jnp.int32)
-
-
-def _dedupe(path, length, eps: float = 1e-6):
-    """Drop waypoints closer than ``eps`` [rad] to their predecessor (keeps the last one)."""
-    seg = jnp.linalg.norm(path[1:] - path[:-1], axis=1)
-    p = jnp.arange(path.shape[0])
-    keep = jnp.concatenate([jnp.ones(1, bool), seg > eps])
-    # Keep the goal itself: if it duplicates its predecessor, drop the predecessor instead.
-    last = length - 1
-    dup_last = ~keep[last] & (last > 0)
-    keep = keep.at[last].set(True)
-    prev = jnp.max(jnp.where(keep & (p < last), p, 0))
-    keep = keep.at[prev].set(jnp.where(dup_last & (prev > 0), False, keep[prev]))
-    return _compact(path, length, keep)
-
-
-class _Proposal(NamedTuple):
-    ia: jax.Array
-    ta: jax.Array
-    ib: jax.Array
-    tb: jax.Array
-    ca: jax.Array
-    cb: jax.Array
-    useful: jax.Array
-    n: jax.Array
-
-
-def _propose_shortcut(
-    path, length, key, vertex_mode, cfg: BatchedPlannerConfig, k_sc: int, p_max: int
-):
-    """A random shortcut ``ca -> cb`` of one path: between two vertices or two points on it."""
-    seg = jnp.linalg.norm(path[1:] - path[:-1], axis=1)
-    e = jnp.arange(p_max - 1)
-    seg = jnp.where(e < length - 1, seg, 0.0)
-    s = jnp.concatenate([jnp.zeros(1), jnp.cumsum(seg)])
-    total = s[jnp.maximum(length - 1, 0)]
-    k1, k2, k3, k4 = jax.random.split(key, 4)
-
-    # Vertex mode: vertices i < j - 1.
-    i = jax.random.randint(k1, (), 0, jnp.maximum(length - 2, 1))
-    j = jax.random.randint(k2, (), i + 2, jnp.maximum(length, i + 3))
-    # Point mode: two points within a window of arc length shortcut_max.
-    w = jnp.minimum(total, cfg.shortcut_max)
-    s0 = jax.random.uniform(k3) * (total - w)
-    u = jnp.sort(jax.random.uniform(k4, (2,)))
-    snap = cfg.resolution
-
-    def locate(sv):
-        ix = jnp.clip(jnp.searchsorted(s, sv, side="right") - 1, 0, jnp.maximum(length - 2, 0))
-        ln = seg[ix]
-        tt = jnp.where(ln > 0, (sv - s[ix]) / jnp.maximum(ln, 1e-12), 0.0)
-        tt = jnp.clip(tt, 0.0, 1.0)
-        to_next = (1.0 - tt) * ln < snap
-        ix = jnp.where(to_next, ix + 1, ix)
-        tt = jnp.where(to_next | (tt * ln < snap), 0.0, tt)
-        return ix, tt
-
-    pa, pta = locate(s0 + u[0] * w)
-    pb, ptb = locate(s0 + u[1] * w)
-    ia = jnp.where(vertex_mode, i, pa)
-    ta = jnp.where(vertex_mode, 0.0, pta)
-    ib = jnp.where(vertex_mode, j, pb)
-    tb = jnp.where(vertex_mode, 0.0, ptb)
-
-    def point(ix, tt):
-        nxt = jnp.minimum(ix + 1, p_max - 1)
-        return path[ix] + tt * (path[nxt] - path[ix])
-
-    ca = point(ia, ta)
-    cb = point(ib, tb)
-    interior = jnp.where(tb > 0, ib - ia, ib - ia - 1)
-    new_len = (ia + 1) + (ta > 0) + (tb > 0) + (length - (ib + (tb > 0)))
-    ell = jnp.linalg.norm(cb - ca)
-    useful = (
-        (length >= 3)
-        & (interior >= 1)
-        & (new_len <= p_max)
-        & (ell <= cfg.shortcut_max)
-        & (ib < length)
-    )
-    n = _n_intervals(ell, 4 * cfg.shortcut_resolution, k_sc)
-    return _Proposal(ia, ta, ib, tb, ca, cb, useful, n)
-
-
-def _apply_shortcut(path, length, prop: _Proposal, ok):
-    """Replace the part of the path between ``ca`` and ``cb`` by the straight segment (if ``ok``)."""
-    p_max = path.shape[0]
-    k = jnp.arange(p_max)
-    ea = (prop.ta > 0).astype(jnp.int32)
-    eb = (prop.tb > 0).astype(jnp.int32)
-    j = prop.ib + eb
-    head = prop.ia + 1
-    src = jnp.clip(j + (k - head - ea - eb), 0, p_max - 1)
-    out = path[src]
-    out = jnp.where((k == head + ea)[:, None] & (eb > 0), prop.cb, out)
-    out = jnp.where((k == head)[:, None] & (ea > 0), prop.ca, out)
-    out = jnp.where((k < head)[:, None], path, out)
-    new_len = head + ea + eb + (length - j)
-    out = jnp.where((k < new_len)[:, None], out, out[jnp.maximum(new_len - 1, 0)])
-    return jnp.where(ok, out, path), jnp.where(ok, new_len, length).astype(jnp.int32)
-
-
-# ----------------------------------------------------------------------------------------------
-# Stages (pure functions of arrays; jitted by BatchedPlanner)
-
-
-def _straight_stage(check_fn, cfg: BatchedPlannerConfig, starts, goals, valid, force_rrt):
-    """Start/goal validity and straight-line check of every query.
-
-    Returns:
-        endpoint_bad (N,) bool, line_free (N,) bool.
-    """
-    nq = starts.shape[0]
-    length = jnp.linalg.norm(goals - starts, axis=1)
-    # Coarse first (4x the validation spacing), so that a blocked line costs a quarter of its
-    # points; the survivors are then checked at the validation spacing and need no second check.
-    n_coarse = _n_intervals(length, 4 * cfg.validate_resolution, cfg.check_block // 3)
-    a = jnp.concatenate([starts, goals, starts])
-    bb = jnp.concatenate([starts, goals, goals])
-    n = jnp.concatenate([jnp.ones(nq, jnp.int32), jnp.ones(nq, jnp.int32), n_coarse])
-    active = jnp.concatenate([valid, valid, valid & ~force_rrt])
-    blocked = check_edges_packed(check_fn, a, bb, n, active, cfg.check_block).reshape(3, nq)
-    endpoint_bad = valid & (blocked[0] | blocked[1])
-    candidate = valid & ~endpoint_bad & ~blocked[2] & ~force_rrt
-    fine_blocked = check_edges_packed(
-        check_fn, starts, goals, n_coarse, candidate, cfg.check_block, skip=4
-    )
-    return endpoint_bad, candidate & ~fine_blocked
-
-
-def _rrt_stage(
-    check_fn,
-    cfg: BatchedPlannerConfig,
-    lower,
-    upper,
-    starts,
-    goals,
-    need,
-    key_ids,
-    base_key,
-):
-    """RRT-Connect over the queries where ``need`` holds, with refilled slots.
-
-    Returns:
-        paths (N, P, 7), lengths (N,), iterations (N,), solved (N,) bool, indexed like ``starts``.
-    """
-    nq = starts.shape[0]
-    order = jnp.argsort(~need, stable=True).astype(jnp.int32)
-    n_rrt = jnp.sum(need).astype(jnp.int32)
-    bsz = cfg.batch_size
-    cap = cfg.max_iters + 1
-    p_max = 2 * cap
-    base = jax.random.wrap_key_data(base_key)
-
-    st = _Slots(
-        nodes=jnp.zeros((bsz, 2, cap, 7), starts.dtype),
-        parent=jnp.zeros((bsz, 2, cap), jnp.int32),
-        depth=jnp.zeros((bsz, 2, cap), jnp.int32),
-        count=jnp.ones((bsz, 2), jnp.int32),
-        key=jnp.zeros((bsz, 2), jnp.uint32),
-        it=jnp.zeros(bsz, jnp.int32),
-        qid=jnp.full(bsz, -1, jnp.int32),
-        status=jnp.full(bsz, EMPTY, jnp.int32),
-        conn=jnp.zeros((bsz, 2), jnp.int32),
-    )
-    out = (
-        jnp.zeros((nq, p_max, 7), starts.dtype),
-        jnp.zeros(nq, jnp.int32),
-        jnp.zeros(nq, jnp.int32),
-        jnp.zeros(nq, bool),
-    )
-
-    def refill(st, nxt):
-        empty = st.status == EMPTY
-        rank = jnp.cumsum(empty) - 1
-        pos = nxt + rank
-        has = empty & (pos < n_rrt)
-        q = jnp.where(has, order[jnp.clip(pos, 0, nq - 1)], 0)
-        nodes = st.nodes.at[:, 0, 0].set(jnp.where(has[:, None], starts[q], st.nodes[:, 0, 0]))
-        nodes = nodes.at[:, 1, 0].set(jnp.where(has[:, None], goals[q], nodes[:, 1, 0]))
-        kd = jax.vmap(lambda i: jax.random.key_data(jax.random.fold_in(base, i)))(key_ids[q])
-        st = st._replace(
-            nodes=nodes,
-            count=jnp.where(has[:, None], 1, st.count),
-            key=jnp.where(has[:, None], kd, st.key),
-            it=jnp.where(has, 0, st.it),
-            qid=jnp.where(has, q, st.qid),
-            status=jnp.where(has, RUNNING, st.status),
-        )
-        return st, jnp.minimum(nxt + jnp.sum(empty), n_rrt)
-
-    def harvest(st, out):
-        done = (st.status == SOLVED) | (st.status == FAILED)
-        paths, lengths = jax.vmap(lambda n, p, d, c: _extract_path(n, p, d, c, p_max))(
-            st.nodes, st.parent, st.depth, st.conn
-        )
-        w = jnp.where(done, st.qid, nq)
-        solved = st.status == SOLVED
-        o_path, o_len, o_it, o_ok = out
-        o_path = o_path.at[w].set(paths, mode="drop")
-        o_len = o_len.at[w].set(jnp.where(solved, lengths, 0), mode="drop")
-        o_it = o_it.at[w].set(st.it, mode="drop")
-        o_ok = o_ok.at[w].set(solved, mode="drop")
-        st = st._replace(status=jnp.where(done, EMPTY, st.status), qid=jnp.where(done, -1, st.qid))
-        return st, (o_path, o_len, o_it, o_ok)
-
-    def cond(c):
-        st, nxt, _ = c
-        return (nxt < n_rrt) | jnp.any(st.status == RUNNING)
-
-    def body(c):
-        st, nxt, out = c
-        st = jax.lax.fori_loop(
-            0, cfg.refill_every, lambda _, s: _rrt_iteration(s, cfg, check_fn, lower, upper), st
-        )
-        st, out = harvest(st, out)
-        st, nxt = refill(st, nxt)
-        return st, nxt, out
-
-    st, nxt = refill(st, jnp.int32(0))
-    _, _, out = jax.lax.while_loop(cond, body, (st, nxt, out))
-    return out
-
-
-def _shortcut_block(check_fn, cfg: BatchedPlannerConfig, paths, lengths, keys):
-    """``shortcut_rounds`` shortcut rounds of a block of paths (M, P, 7) (keys (M, 2) raw)."""
-    p_max = paths.shape[1]
-    k_sc = int(math.ceil(cfg.shortcut_max / (4 * cfg.shortcut_resolution) - 1e-9))
-    paths, lengths = jax.vmap(_dedupe)(paths, lengths)
-
-    def round_(r, c):
-        paths, lengths, keys, fails = c
-        ks = jax.vmap(lambda k: jax.random.split(jax.random.wrap_key_data(k)))(keys)
-        vertex_mode = (r % 2) == 0
-        prop = jax.vmap(lambda p, n, k: _propose_shortcut(p, n, k, vertex_mode, cfg, k_sc, p_max))(
-            paths, lengths, ks[:, 1]
-        )
-        # Coarse first (4x the spacing), then the rest of the points of the survivors only.
-        live = prop.useful & (fails < cfg.shortcut_patience)
-        first = check_segments(check_fn, prop.ca, prop.cb, prop.n, k_sc, live, include_start=True)
-        coarse_ok = live & (first > prop.n)
-        fine_hit = check_segments_refined(check_fn, prop.ca, prop.cb, prop.n, k_sc, coarse_ok, 4)
-        ok = coarse_ok & ~fine_hit
-        paths, lengths = jax.vmap(_apply_shortcut)(paths, lengths, prop, ok)
-        fails = jnp.where(ok, 0, fails + 1)
-        return paths, lengths, jax.random.key_data(ks[:, 0]), fails
-
-    # Rounds stop early once no path of the block can still gain (each one is a straight line
-    # or has failed ``shortcut_patience`` attempts in a row); the result is the same as running
-    # all rounds, since such paths never change again.
-    def cond(c):
-        r, (_, lengths, _, fails) = c
-        return (r < cfg.shortcut_rounds) & jnp.any((lengths > 2) & (fails < cfg.shortcut_patience))
-
-    def body(c):
-        r, state = c
-        return r + 1, round_(r, state)
-
-    fails = jnp.zeros(paths.shape[0], jnp.int32)
-    _, (paths, lengths, _, _) = jax.lax.while_loop(
-        cond, body, (jnp.int32(0), (paths, lengths, keys, fails))
-    )
-    return jax.vmap(_dedupe)(paths, lengths)
-
-
-def _shortcut_stage(
-    check_fn,
-    cfg: BatchedPlannerConfig,
-    width: int,
-    starts,
-    goals,
-    paths,
-    lengths,
-    line_free,
-    need,
-    key_ids,
-    base_key,
-):
-    """Shortcut the paths where ``need`` holds, ``batch_size`` at a time (compacted first).
-
-    The RRT paths (N, P, 7) are cut to ``width`` waypoints (>= their longest) and the free
-    straight lines are put in, so the result holds every found path.
-    """
-    nq = paths.shape[0]
-    paths = paths[:, :width]
-    line = jnp.broadcast_to(goals[:, None, :], paths.shape).at[:, 0].set(starts)
-    paths = jnp.where(line_free[:, None, None], line, paths)
-    lengths = jnp.where(line_free, 2, jnp.where(need, lengths, 0))
-    m = min(cfg.shortcut_batch, nq)
-    base = jax.random.fold_in(jax.random.wrap_key_data(base_key), 1)
-    order = jnp.argsort(~need, stable=True).astype(jnp.int32)
-    n_need = jnp.sum(need)
-    n_blocks = (n_need + m - 1) // m
-
-    def body(c):
-        blk, paths, lengths = c
-        pos = blk * m + jnp.arange(m)
-        live = pos < n_need
-        rows = order[jnp.clip(pos, 0, nq - 1)]
-        kd = jax.vmap(lambda i: jax.random.key_data(jax.random.fold_in(base, i)))(key_ids[rows])
-        ln = jnp.where(live, lengths[rows], 0)
-        p2, l2 = _shortcut_block(check_fn, cfg, paths[rows], ln, kd)
-        w = jnp.where(live, rows, nq)
-        paths = paths.at[w].set(p2, mode="drop")
-        lengths = lengths.at[w].set(l2, mode="drop")
-        return blk + 1, paths, lengths
-
-    _, paths, lengths = jax.lax.while_loop(
-        lambda c: c[0] < n_blocks, body, (jnp.int32(0), paths, lengths)
-    )
-    return paths, lengths
-
-
-def _validate_stage(check_fn, cfg: BatchedPlannerConfig, paths, lengths, ok, line_free):
-    """Dense check of every edge of every path in ``ok``; returns (N,) bool, True = valid.
-
-    The free straight lines (``line_free``) were checked at this spacing already and count valid.
-    """
-    nq, p_max, _ = paths.shape
-    a = paths[:, :-1].reshape(-1, 7)
-    b = paths[:, 1:].reshape(-1, 7)
-    e = jnp.arange(p_max - 1)
-    active = (ok[:, None] & (e[None, :] < lengths[:, None] - 1)).reshape(-1)
-    n = _n_intervals(jnp.linalg.norm(b - a, axis=1), cfg.validate_resolution, cfg.check_block)
-    blocked = check_edges_packed(check_fn, a, b, n, active, cfg.check_block).reshape(nq, p_max - 1)
-    return (ok & ~blocked.any(axis=1)) | line_free
-
-
-# ----------------------------------------------------------------------------------------------
-# The shell
-
-
 def path_lengths_and_costs(paths: np.ndarray, lengths: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """The paper's ``path_len`` and cost of padded paths, vectorized, same formula as ``costs``.
 
@@ -1012,16 +283,6 @@ def path_lengths_and_costs(paths: np.ndarray, lengths: np.ndarray) -> tuple[np.n
     plen = np.where(lengths > 0, plen, 0)
     cost = np.where(lengths > 0, costs.COST_PER_WAYPOINT * plen, costs.FAIL_COST)
     return plen, cost
-
-
-def dense_path_valid(checker, path: np.ndarray, resolution: float = 0.01) -> bool:
-    """Whether every configuration along ``path`` (at most ``resolution`` [rad] apart) is free.
-
-    A host-side reference check (MuJoCo C through ``checker.is_valid_batch``), independent of the
-    batched planner: the path is resampled with :func:`costs.resample_path` and checked whole.
-    """
-    q = costs.resample_path(np.asarray(path, dtype=np.float64), resolution)
-    return bool(np.all(checker.is_valid_batch(q)))
 
 
 def _bucket(n: int, b: int) -> int:
@@ -1079,52 +340,71 @@ class BatchedPlanner:
         self.upper = self._upper64.astype(np.float32)
         if self.lower.shape != (7,) or self.upper.shape != (7,) or np.any(self.upper <= self.lower):
             raise InvalidConfig("lower/upper: expected (7,) joint limits with upper > lower")
-        cfg = config
-        fn = check_fn.fn
-        lo, hi = jnp.asarray(self.lower), jnp.asarray(self.upper)
-
-        def bound(params):
-            return lambda q, a: fn(params, q, a)
-
-        self._bound = bound
-        self._lo, self._hi = lo, hi
-        self._fns = {
-            "straight": self._jit(
-                lambda prm, s, g, v, f: _straight_stage(bound(prm), cfg, s, g, v, f), 5
-            ),
-            "rrt": self._jit(
-                lambda prm, s, g, need, ids, k: _rrt_stage(
-                    bound(prm), cfg, lo, hi, s, g, need, ids, k
-                ),
-                6,
-                key_arg=True,
-            ),
-            "validate": self._jit(
-                lambda prm, p, n, ok, lf: _validate_stage(bound(prm), cfg, p, n, ok, lf), 5
-            ),
-        }
+        self._lo, self._hi = jnp.asarray(self.lower), jnp.asarray(self.upper)
+        self._sizes = rrt.slot_sizes(config.batch_size, config.compact_min)
+        self._fns: dict = {}
         self._compiled: dict = {}
         self.compile_s = 0.0
+        self.last_slot_batches: list[int] = []
+        """Slot batches the last attempt's RRT phases ran with (the compaction schedule)."""
 
-    def _jit(self, fn, n_args: int, key_arg: bool = False):
-        """Jit a stage ``fn(params, *query_arrays[, key])``; with a mesh it runs per shard."""
+    def _bound(self, prm, ctx, carry: bool):
+        fn = self.check_fn.fn
+        return lambda q, a, rows: fn(prm, q, a, ctx, rows, carry)
+
+    def _jit(self, fn, n_args: int, replicated=()):
+        """Jit a stage; with a mesh it runs per shard (``replicated`` args whole on each)."""
         if self.mesh is None:
             return jax.jit(fn)
-        rep = (0, n_args - 1) if key_arg else (0,)
-        return jax.jit(sharding.per_shard(fn, self.mesh, rep, n_args))
+        return jax.jit(sharding.per_shard(fn, self.mesh, tuple(replicated), n_args))
 
     def _fn(self, name: str):
-        if name not in self._fns and name.startswith("shortcut"):
-            width = int(name.split(":")[1])
-            cfg, bound = self.config, self._bound
-            self._fns[name] = self._jit(
-                lambda prm, s, g, p, n, lf, need, ids, k: _shortcut_stage(
-                    bound(prm), cfg, width, s, g, p, n, lf, need, ids, k
-                ),
-                9,
-                key_arg=True,
+        """The jitted stage ``name`` (``kind:static:...``), built on first use."""
+        if name in self._fns:
+            return self._fns[name]
+        cfg, lo, hi = self.config, self._lo, self._hi
+        kind, *st = name.split(":")
+        carry = st[-1] == "1" if st else False
+        b = self._bound
+        if kind == "straight":
+            f = self._jit(
+                lambda prm, c, s, g, v, fr: straight_stage(b(prm, c, carry), cfg, s, g, v, fr),
+                6,
+                (0,),
             )
-        return self._fns[name]
+        elif kind == "rrt_init":
+            batch = int(st[0])
+            f = self._jit(lambda s, need: rrt.rrt_init(cfg, s, need, batch), 2)
+        elif kind == "rrt":
+            low = int(st[0])
+
+            def phase(prm, c, s, g, ids, state, k):
+                out = rrt.rrt_phase(b(prm, c, carry), cfg, lo, hi, s, g, ids, k, state, low)
+                return out, out.n_running()
+
+            f = self._jit(phase, 7, (0, 6))
+        elif kind == "shrink":
+            batch = int(st[0])
+            f = self._jit(lambda state: rrt.rrt_shrink(state, batch), 1)
+        elif kind == "shortcut":
+            width = int(st[0])
+            f = self._jit(
+                lambda prm, c, s, g, p, n, lf, need, ids, k: shortcut_stage(
+                    b(prm, c, carry), cfg, width, s, g, p, n, lf, need, ids, k
+                ),
+                10,
+                (0, 9),
+            )
+        elif kind == "validate":
+            f = self._jit(
+                lambda prm, c, p, n, ok, lf: validate_stage(b(prm, c, carry), cfg, p, n, ok, lf),
+                6,
+                (0,),
+            )
+        else:  # pragma: no cover - internal names only
+            raise KeyError(name)
+        self._fns[name] = f
+        return f
 
     def _call(self, name: str, *args):
         leaves, treedef = jax.tree_util.tree_flatten(args)
@@ -1150,6 +430,11 @@ class BatchedPlanner:
         seed: int = 0,
         query_ids: np.ndarray | None = None,
         params=None,
+        scene_id: np.ndarray | None = None,
+        attach_T: np.ndarray | None = None,
+        carrying: np.ndarray | None = None,
+        object_id: np.ndarray | None = None,
+        finger: np.ndarray | float | None = None,
     ) -> BatchedPlanResult:
         """Plan every query ``q_start[i] -> q_goal[i]``.
 
@@ -1158,15 +443,24 @@ class BatchedPlanner:
             q_goal: (N, 7) goal configurations in [rad].
             seed: base seed of the planner's PRNG key.
             query_ids: (N,) non-negative ints naming each query's random stream (default 0..N-1);
-                the same id, seed and query always give the same result.
-            params: the checker's parameters for this call (e.g. another scene's index or kernel
-                arrays); default ``check_fn.params``.
+                the same id, seed, query and context always give the same result.
+            params: the checker's parameters for this call (e.g. another scene's kernel arrays);
+                default ``check_fn.params``.
+            scene_id: (N,) int scene of each query (default 0): a checker of the CPU backend,
+                a scene of a stacked kernel (``make_check_fn(list_of_scenes)``).
+            attach_T: (N, 4, 4) pose of the carried object in the tcp frame [m] (rows where
+                ``carrying`` is False are ignored); required when any query carries.
+            carrying: (N,) bool, the query moves the object (default all False: empty hand).
+            object_id: (N,) int geometry of the carried / resting object (GPU kernel's object
+                table; default ``scene_id``).
+            finger: (N,) or scalar opening of each finger joint [m] (default the backend's).
 
         Returns:
             A :class:`BatchedPlanResult` with N rows.
 
         Raises:
-            InvalidConfig: wrong shapes, NaN, configurations outside the joint limits.
+            InvalidConfig: wrong shapes, NaN, configurations outside the joint limits, a bad
+                context (negative scene ids, a carrying query without a finite ``attach_T``).
         """
         t_all = time.perf_counter()
         qs, qg = self._check_queries(q_start, q_goal)
@@ -1176,6 +470,7 @@ class BatchedPlanner:
             raise InvalidConfig(
                 f"query_ids: expected {n} integers in [0, 2**31), got shape {ids.shape}"
             )
+        ctx = self._context(n, scene_id, attach_T, carrying, object_id, finger)
         key = np.asarray(jax.random.key_data(jax.random.key(int(seed))))
         prm = self.check_fn.params if params is None else params
         timing = dict(
@@ -1199,11 +494,12 @@ class BatchedPlanner:
             k = np.asarray(
                 jax.random.key_data(jax.random.fold_in(jax.random.wrap_key_data(key), attempt))
             )
+            sub = QueryContext(*(x[todo] for x in ctx))
             with contextlib.ExitStack() as stack:
                 if self.device is not None:
                     stack.enter_context(jax.default_device(self.device))
                 out = self._plan_once(
-                    prm, nq, qs[todo], qg[todo], ids[todo], force[todo], k, timing
+                    prm, nq, qs[todo], qg[todo], ids[todo], force[todo], sub, k, timing
                 )
             ok, st, it, p, ln = out
             iterations[todo] += it
@@ -1245,6 +541,43 @@ class BatchedPlanner:
             n_replanned=n_replanned,
         )
 
+    def _context(self, n, scene_id, attach_T, carrying, object_id, finger) -> QueryContext:
+        """The queries' :class:`QueryContext` (host arrays), validated."""
+
+        def ints(x, name, default):
+            if x is None:
+                return default.copy()
+            try:
+                v = np.asarray(x)
+            except (TypeError, ValueError):
+                raise InvalidConfig(f"{name}: expected {n} integers") from None
+            if v.shape != (n,) or not np.issubdtype(v.dtype, np.integer) or (n and v.min() < 0):
+                raise InvalidConfig(
+                    f"{name}: expected {n} non-negative integers, got shape {v.shape} of {v.dtype}"
+                )
+            return v.astype(np.int32)
+
+        sid = ints(scene_id, "scene_id", np.zeros(n, np.int32))
+        oid = ints(object_id, "object_id", sid)
+        carry = np.zeros(n, bool) if carrying is None else np.asarray(carrying)
+        if carry.shape != (n,) or carry.dtype != bool:
+            raise InvalidConfig(f"carrying: expected {n} booleans, got shape {carry.shape}")
+        att = np.tile(np.eye(4, dtype=np.float32), (n, 1, 1))
+        if attach_T is not None:
+            a = np.asarray(attach_T, dtype=np.float64)
+            if a.shape != (n, 4, 4):
+                raise InvalidConfig(f"attach_T: expected shape ({n}, 4, 4), got {a.shape}")
+            att[carry] = a[carry]
+        elif carry.any():
+            raise InvalidConfig("attach_T: required when some query has carrying=True")
+        if not np.all(np.isfinite(att)):
+            raise InvalidConfig("attach_T: contains NaN or infinite values")
+        f = self.check_fn.finger if finger is None else finger
+        fing = np.broadcast_to(np.asarray(f, dtype=np.float32), (n,)).copy()
+        if not np.all(np.isfinite(fing)) or np.any(fing < 0):
+            raise InvalidConfig("finger: expected finite openings >= 0 m")
+        return QueryContext(sid, oid, carry, att, fing)
+
     def _check_queries(self, q_start, q_goal):
         out = []
         for name, q in (("q_start", q_start), ("q_goal", q_goal)):
@@ -1270,7 +603,7 @@ class BatchedPlanner:
             )
         return out
 
-    def _plan_once(self, prm, nq, qs, qg, ids, force, key, timing):
+    def _plan_once(self, prm, nq, qs, qg, ids, force, ctx, key, timing):
         """One attempt of all four stages on the device(s); host arrays out.
 
         The queue has ``nq`` rows per device; with D devices, query ``j`` sits in row
@@ -1290,33 +623,68 @@ class BatchedPlanner:
         f[rows] = force
         kid = np.zeros(total, np.int32)
         kid[rows] = ids
+        full = QueryContext.default(total, self.check_fn.finger)
+        for x, v in zip(full, ctx, strict=True):
+            x[rows] = v
+        carry = "1" if bool(np.any(ctx.carrying)) else "0"
         if self.mesh is None:
             s, g, valid, f, kid = (jnp.asarray(x) for x in (s, g, valid, f, kid))
+            c = QueryContext(*(jnp.asarray(x) for x in full))
             key = jnp.asarray(key)
         else:
             split, whole = sharding.queries_sharding(self.mesh), sharding.replicated(self.mesh)
-            s, g, valid, f, kid = jax.device_put((s, g, valid, f, kid), split)
+            s, g, valid, f, kid, c = jax.device_put((s, g, valid, f, kid, full), split)
+            c = QueryContext(*c)
             key, prm = jax.device_put((key, prm), whole)
 
         def stage(name, label, *args):
             t0 = time.perf_counter()
-            out, c = self._call(name, prm, *args)
+            out, comp = self._call(name, *args)
             jax.block_until_ready(out)
-            timing["compile_s"] += c
-            timing[label] += time.perf_counter() - t0 - c
+            timing["compile_s"] += comp
+            timing[label] += time.perf_counter() - t0 - comp
             return out
 
-        endpoint_bad, line_free = stage("straight", "straight_s", s, g, valid, f)
+        endpoint_bad, line_free = stage(f"straight:{carry}", "straight_s", prm, c, s, g, valid, f)
         need = valid & ~endpoint_bad & ~line_free
-        paths, lengths, iters, solved = stage("rrt", "rrt_s", s, g, need, kid, key)
+        sizes = self._sizes
+        state = stage(f"rrt_init:{sizes[0]}", "rrt_s", s, need)
+        b = sizes[0]
+        self.last_slot_batches = []
+        while True:
+            smaller = [z for z in sizes if z < b]
+            low = b // 2 if smaller else 0
+            self.last_slot_batches.append(b)
+            state, running = stage(f"rrt:{low}:{carry}", "rrt_s", prm, c, s, g, kid, state, key)
+            if low == 0:
+                break
+            n_run = int(np.max(np.asarray(running)))
+            if n_run == 0:
+                break
+            b = min(z for z in sizes if z >= n_run)
+            state = stage(f"shrink:{b}", "rrt_s", state)
+        paths, lengths, iters, solved = state.paths, state.lengths, state.iters, state.solved
         t0 = time.perf_counter()
         longest = max(2, int(np.max(np.asarray(lengths))))
         width = max(8, 1 << (longest - 1).bit_length())
         timing["host_s"] += time.perf_counter() - t0
         paths, lengths = stage(
-            f"shortcut:{width}", "shortcut_s", s, g, paths, lengths, line_free, solved, kid, key
+            f"shortcut:{width}:{carry}",
+            "shortcut_s",
+            prm,
+            c,
+            s,
+            g,
+            paths,
+            lengths,
+            line_free,
+            solved,
+            kid,
+            key,
         )
-        valid_path = stage("validate", "validate_s", paths, lengths, solved, line_free)
+        valid_path = stage(
+            f"validate:{carry}", "validate_s", prm, c, paths, lengths, solved, line_free
+        )
 
         t0 = time.perf_counter()
         endpoint_bad, line_free, solved, valid_path, iters, lengths = (
