@@ -354,7 +354,13 @@ class _Runner:
         self.oq = self.scene.object_qpos
         self.obj_body = self.scene.object_body
 
-        d.qpos[:] = self.scene.data.qpos
+        # the start state from the problem, not from scene.data, which a shared scene's other
+        # users (IK, the planner) may have moved
+        d.qpos[:] = m.qpos0
+        q0 = problem.robot_q if problem.robot_q is not None else robot.HOME_Q
+        d.qpos[self.scene.arm_qpos] = q0
+        d.qpos[self.scene.finger_qpos] = robot.FINGER_MAX
+        d.qpos[self.oq : self.oq + 7] = problem.start_pose
         d.ctrl[self.arm_act] = d.qpos[self.scene.arm_qpos]
         d.ctrl[self.finger_act] = robot.FINGER_MAX
         mujoco.mj_forward(m, d)
