@@ -73,6 +73,7 @@ def register(subparsers) -> None:
     p.add_argument("--epochs", default="300", help="epoch counts to try (',')")
     p.add_argument("--batch", type=int, default=128, help="minibatch size")
     p.add_argument("--activation", default="relu", help="hidden activation")
+    p.add_argument("--loss", default="mse", help="regression losses to try (','): mse, l1, huber")
     p.set_defaults(func=cmd_sweep)
 
 
@@ -212,6 +213,7 @@ def cmd_sweep(args) -> int:
             epochs=tuple(int(v) for v in args.epochs.split(",") if v),
             batch=args.batch,
             activation=args.activation,
+            loss=tuple(v for v in args.loss.split(",") if v),
         )
     except ValueError as e:
         raise InvalidConfig(f"sweep: cannot parse the grid ({e})") from None

@@ -55,6 +55,14 @@ class PCEConfig:
     are ``m = 0.1 * path_len`` for a plan (median about 6, 95th percentile about 11, rarely above
     15 on the random-pose labels) and 20 for a failure; 15 sits between almost all plans and the
     failure cost. Stored in the exported model so the solver uses the same threshold."""
+    tune_threshold: bool = True
+    """Replace ``feasible_threshold`` after training by the value in [5, 19.5] (step 0.25) that
+    predicts feasibility best on the validation split (ties: the one nearest the configured
+    value); the chosen value is stored in the model."""
+    loss: str = "mse"
+    """Regression loss on the standardised cost: ``"mse"`` (the paper's), ``"l1"`` (its optimum
+    is the conditional median, which for a plan-or-fail target sides with the likelier outcome)
+    or ``"huber"`` (delta 1 in standard deviations)."""
     ckpt_every: int = 50
     """Checkpoint every this many epochs (and at the end)."""
     log_every: int = 5
@@ -68,6 +76,8 @@ class PCEConfig:
                 f"PCEConfig.activation: {self.activation!r} not known; valid: relu, tanh, gelu, silu"
             )
         _positive(self, "lr", "epochs", "batch", "ckpt_every", "log_every")
+        if self.loss not in ("mse", "l1", "huber"):
+            raise InvalidConfig(f"PCEConfig.loss: {self.loss!r} not known; valid: mse, l1, huber")
         if not 0.0 <= self.val_fraction < 1.0:
             raise InvalidConfig(
                 f"PCEConfig.val_fraction must be in [0, 1), got {self.val_fraction}"
@@ -143,6 +153,20 @@ class DQNConfig:
     """Library objects episodes draw from (0 = all)."""
     n_clutter: int = 5
     """Clutter items per episode scene."""
+    n_problems: int = 64
+    """Problems in the episode pool (``learn.episodes``: grasps and clouds precomputed once and
+    cached under ``pool_dir``); episodes draw from it."""
+    pool_dir: str = "out/rpp_pool"
+    """Cache folder of the pool entries (shared by runs with the same settings)."""
+    max_grasps: int = 6
+    """Grasps per pose considered for ``g_0`` and ``g_I`` (best by quality)."""
+    updates_per_episode: int = 1
+    """Gradient steps after each episode (once ``warmup`` transitions are stored)."""
+    fail_cost: float = 800.0
+    """Cost charged to a failed choice in the reward (the paper: 100; see
+    ``learn.episodes.reward`` for why this project's cost scale needs more)."""
+    cost_div: float = 100.0
+    """Divisor of the cost in the reward ``5 + success - cost / cost_div`` (the paper: 20)."""
     ckpt_every: int = 200
     """Checkpoint every this many episodes."""
     log_every: int = 20
@@ -175,6 +199,13 @@ class RefineConfig:
     """PCE gradient steps after each batch of collected segments."""
     pce_finetune_every: int = 10
     """Episodes between PCE fine-tuning rounds."""
+    n_pairs: int = 2
+    """Grasp pairs of the chosen candidate planned for real (cheapest by PCE first); the first
+    feasible one is executed."""
+    execute: bool = True
+    """Run the plan in MuJoCo physics; success then also needs the execution to succeed."""
+    updates_per_episode: int = 4
+    """RPP gradient steps after each episode."""
     ckpt_every: int = 10
     """Checkpoint every this many episodes."""
     log_every: int = 1
@@ -263,7 +294,24 @@ def _from_dict(cls, d: dict):
 def _small() -> TrainConfig:
     return TrainConfig(
         pce=PCEConfig(epochs=300, batch=128),
-        dqn=DQNConfig(episodes=600, eps_decay_episodes=450, replay_size=4000, ckpt_every=100),
+        rpp=RPPConfig(
+            n_points=256,
+            k_neighbors=8,
+            n_groups=(64, 32),
+            embed_dim=32,
+            heads=2,
+            fuse_dim=64,
+            mlp_hidden=32,
+        ),
+        dqn=DQNConfig(
+            episodes=600,
+            eps_decay_episodes=450,
+            replay_size=4000,
+            ckpt_every=100,
+            batch=16,
+            warmup=32,
+            n_problems=48,
+        ),
         refine=RefineConfig(episodes=12, ckpt_every=4, pce_finetune_every=4),
         preset="small",
     )

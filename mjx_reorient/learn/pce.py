@@ -48,10 +48,17 @@ __all__ = [
     "predict",
     "train_pce",
     "finetune_pce",
+    "tune_threshold",
     "eval_pce",
 ]
 
 _ACT = {"relu": nn.relu, "tanh": jnp.tanh, "gelu": nn.gelu, "silu": nn.silu}
+
+_LOSS = {
+    "mse": jnp.square,
+    "l1": jnp.abs,
+    "huber": lambda r: optax.huber_loss(r, delta=1.0),
+}
 
 TRACES = {"epoch": 0, "predict": 0}
 """Python traces of the jitted epoch and forward (tests assert they stay at one per shape)."""
@@ -184,7 +191,7 @@ def make_epoch_fn(cfg: PCEConfig, n_train: int):
     n_batches = max(int(n_train) // batch, 1)
 
     def mse(params, xb, yb):
-        return jnp.mean((net.apply({"params": params}, xb) - yb) ** 2)
+        return jnp.mean(_LOSS[cfg.loss](net.apply({"params": params}, xb) - yb))
 
     def step(carry, idx):
         params, opt_state, x, y = carry
@@ -372,6 +379,21 @@ def _split(data: PCEData, cfg: PCEConfig, seed: int):
     return order[: n - n_val], order[n - n_val :]
 
 
+def tune_threshold(
+    m_hat: np.ndarray, success: np.ndarray, default: float, lo: float = 5.0, hi: float = 19.5
+) -> float:
+    """The threshold on ``m_hat`` in [lo, hi] (step 0.25) that best predicts ``success``.
+
+    Ties go to the value nearest ``default``; with no samples, ``default``.
+    """
+    if len(m_hat) == 0:
+        return float(default)
+    grid = np.arange(lo, hi + 1e-9, 0.25)
+    acc = ((np.asarray(m_hat)[None, :] < grid[:, None]) == np.asarray(success)[None, :]).mean(1)
+    best = np.flatnonzero(acc >= acc.max() - 1e-12)
+    return float(grid[best[np.argmin(np.abs(grid[best] - default))]])
+
+
 def check_encoding(cfg: PCEConfig, data: PCEData) -> str:
     """The encoding the model is trained for (``cfg.encoding`` or the labels')."""
     if cfg.encoding not in ("auto", data.encoding):
@@ -432,6 +454,7 @@ def train_pce(cfg: PCEConfig, data: PCEData, seed: int, run=None, stage: str = "
                 log.log(done, train_mse=train_loss, val_mse=val, best_val_mse=float(state.best_val))
         if run is not None and (done % cfg.ckpt_every == 0 or done == cfg.epochs):
             run.checkpointer.save(stage, done, state, net_cfg, extra={"encoding": encoding})
+        if run is not None:
             run.check_stop(done_here)
     if log is not None:
         log.close()
@@ -444,6 +467,11 @@ def train_pce(cfg: PCEConfig, data: PCEData, seed: int, run=None, stage: str = "
         encoding=encoding,
         feasible_threshold=float(cfg.feasible_threshold),
     )
+    if cfg.tune_threshold and len(va):
+        m_val = np.asarray(jax.jit(pce.__call__)(jnp.asarray(data.x[va])))
+        pce = pce.replace(
+            feasible_threshold=tune_threshold(m_val, data.success[va], cfg.feasible_threshold)
+        )
     return PCEResult(
         pce=pce,
         epochs=int(state.epoch),

@@ -34,6 +34,7 @@ from mjx_reorient.learn.pce import (
     init_state,
     load_pce_data,
     make_epoch_fn,
+    tune_threshold,
 )
 
 __all__ = ["SweepSpec", "train_group", "run_sweep"]
@@ -55,6 +56,8 @@ class SweepSpec:
     """Minibatch size."""
     activation: str = "relu"
     """Hidden activation."""
+    loss: tuple[str, ...] = ("mse",)
+    """Regression losses to try (one group each; ``PCEConfig.loss``)."""
     split_seed: int = 0
     """Seed of the shared train/validation split."""
 
@@ -94,8 +97,9 @@ def train_group(
         states, _, _ = epoch(states, x, y, xv, yv)
     best_val = np.asarray(states.best_val)
     wall = time.perf_counter() - t0
-    members = [
-        PCEParams(
+    members = []
+    for i in range(len(lrs)):
+        p = PCEParams(
             params=jax.tree.map(lambda a, i=i: a[i], states.best_params),
             norm=norm,
             hidden=tuple(cfg.hidden),
@@ -103,8 +107,11 @@ def train_group(
             encoding=encoding,
             feasible_threshold=cfg.feasible_threshold,
         )
-        for i in range(len(lrs))
-    ]
+        if cfg.tune_threshold and len(va):
+            m_val = np.asarray(jax.jit(p.__call__)(jnp.asarray(data.x[va])))
+            thr = tune_threshold(m_val, data.success[va], cfg.feasible_threshold)
+            p = p.replace(feasible_threshold=thr)
+        members.append(p)
     return members, best_val, wall
 
 
@@ -135,30 +142,33 @@ def run_sweep(
     lrs = np.array([p[0] for p in pairs], np.float32)
     seeds = np.array([p[1] for p in pairs], np.int64)
     rows = []
-    for hidden in spec.hidden:
-        for epochs in spec.epochs:
-            cfg = replace(
-                base,
-                hidden=tuple(hidden),
-                epochs=int(epochs),
-                batch=spec.batch,
-                activation=spec.activation,
-            )
-            members, best_val, wall = train_group(cfg, train, lrs, seeds, spec.split_seed)
-            for (lr, seed), p, bv in zip(pairs, members, best_val, strict=True):
-                row = {
-                    "hidden": "x".join(str(h) for h in hidden),
-                    "epochs": int(epochs),
-                    "lr": float(lr),
-                    "seed": int(seed),
-                    "val_mse": float(bv),
-                    "group_wall_s": round(wall, 2),
-                    "group_size": len(pairs),
-                }
-                row["test_success"], row["test_error"] = _score(p, test)
-                if unseen is not None:
-                    row["unseen_success"], row["unseen_error"] = _score(p, unseen)
-                rows.append(row)
+    grid = [(h, e, lo) for h in spec.hidden for e in spec.epochs for lo in spec.loss]
+    for hidden, epochs, loss in grid:
+        cfg = replace(
+            base,
+            hidden=tuple(hidden),
+            epochs=int(epochs),
+            batch=spec.batch,
+            activation=spec.activation,
+            loss=loss,
+        )
+        members, best_val, wall = train_group(cfg, train, lrs, seeds, spec.split_seed)
+        for (lr, seed), p, bv in zip(pairs, members, best_val, strict=True):
+            row = {
+                "hidden": "x".join(str(h) for h in hidden),
+                "epochs": int(epochs),
+                "loss": loss,
+                "lr": float(lr),
+                "seed": int(seed),
+                "val_loss": float(bv),
+                "threshold": p.feasible_threshold,
+                "group_wall_s": round(wall, 2),
+                "group_size": len(pairs),
+            }
+            row["test_success"], row["test_error"] = _score(p, test)
+            if unseen is not None:
+                row["unseen_success"], row["unseen_error"] = _score(p, unseen)
+            rows.append(row)
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     with (out / "results.csv").open("w", newline="") as f:
@@ -173,13 +183,13 @@ def run_sweep(
 def _markdown(rows: list[dict], has_unseen: bool, labels_dir, unseen_dir) -> str:
     groups: dict[tuple, list[dict]] = {}
     for r in rows:
-        groups.setdefault((r["hidden"], r["epochs"], r["lr"]), []).append(r)
-    keys = ["val_mse", "test_success", "test_error"] + (
+        groups.setdefault((r["hidden"], r["epochs"], r["loss"], r["lr"]), []).append(r)
+    keys = ["val_loss", "threshold", "test_success", "test_error"] + (
         ["unseen_success", "unseen_error"] if has_unseen else []
     )
     agg = []
-    for (hidden, epochs, lr), rs in groups.items():
-        a = {"hidden": hidden, "epochs": epochs, "lr": lr, "seeds": len(rs)}
+    for (hidden, epochs, loss, lr), rs in groups.items():
+        a = {"hidden": hidden, "epochs": epochs, "loss": loss, "lr": lr, "seeds": len(rs)}
         a.update({k: float(np.median([r[k] for r in rs])) for k in keys})
         a["group_wall_s"] = rs[0]["group_wall_s"]
         a["group_size"] = rs[0]["group_size"]
@@ -187,7 +197,7 @@ def _markdown(rows: list[dict], has_unseen: bool, labels_dir, unseen_dir) -> str
     sort_key = "unseen_success" if has_unseen else "test_success"
     agg.sort(key=lambda a: -a[sort_key])
     head = f"PCE sweep on {labels_dir}" + (f", unseen {unseen_dir}" if has_unseen else "")
-    cols = ["hidden", "epochs", "lr", "seeds"] + keys + ["group_wall_s", "group_size"]
+    cols = ["hidden", "epochs", "loss", "lr", "seeds"] + keys + ["group_wall_s", "group_size"]
     lines = [
         f"{head}; medians over seeds; success in %, error mean |m_hat - m| in m units.",
         "",

@@ -53,7 +53,7 @@ def resolve_run_dir(cfg: TrainConfig) -> Path:
 
 def _write_config(run_dir: Path, cfg: TrainConfig) -> None:
     p = run_dir / "config.json"
-    new = cfg.to_dict()
+    new = json.loads(json.dumps(cfg.to_dict()))
     if p.is_file():
         old = json.loads(p.read_text())
         # Which stages run and whether to export may change between invocations of one run.
