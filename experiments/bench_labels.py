@@ -140,6 +140,64 @@ def run_batched(planner, qs, qg, warmup: bool, params=None):
     }
 
 
+def stacked_kernel_check(n_scenes: int, n: int = 65536) -> dict:
+    """Verdicts of a stack of ``n_scenes`` kernels (scene index per row, half of the rows
+    carrying the object) against each scene's own kernel; and the time of one stacked call."""
+    from mjx_reorient.batch import agreement as ag
+    from mjx_reorient.batch import collision_mjx as cm
+
+    scenes = [Scene(sample_problem(s, SampleConfig(n_clutter=5))) for s in range(n_scenes)]
+    first = [cm.make_sphere_kernel(s) for s in scenes]
+    sizes = cm.KernelSizes.covering(first)
+    ks = [cm.make_sphere_kernel(s, sizes=sizes) for s in scenes]
+    stack = cm.stack_kernels(ks)
+    rng = np.random.default_rng(0)
+    q = ag.sample_configs(rng, n, "low_lines").astype(np.float32)
+    sid = rng.integers(0, n_scenes, n).astype(np.int32)
+    carry = rng.uniform(size=n) < 0.5
+    att = np.eye(4, dtype=np.float32)
+    att[2, 3] = 0.1
+    ctx = bp.QueryContext(
+        scene=sid, obj=sid, carrying=carry, attach_T=np.tile(att, (n, 1, 1)),
+        finger=np.full(n, 0.04, np.float32),
+    )  # fmt: skip
+    fn = bp.kernel_check_fn(cm.check_config, stack)
+    f = jax.jit(lambda q, c: fn.fn(stack, q, jnp_ones(n), c, jnp_arange(n), True))
+    t0 = time.perf_counter()
+    got = np.asarray(f(q, ctx))
+    compile_s = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    got = np.asarray(f(q, ctx))
+    call_s = time.perf_counter() - t0
+    ref = np.zeros(n, bool)
+    for k in range(n_scenes):
+        bc = cm.BatchChecker(ks[k], 8192)
+        for held in (False, True):
+            rows = (sid == k) & (carry == held)
+            if rows.any():
+                ref[rows] = bc.check(q[rows], 0.04, att if held else None)
+    return {
+        "n": n,
+        "scenes": n_scenes,
+        "equal": int(np.sum(got == ref)),
+        "differ": int(np.sum(got != ref)),
+        "compile_s": compile_s,
+        "configs_per_s": n / call_s,
+    }
+
+
+def jnp_ones(n):
+    import jax.numpy as jnp
+
+    return jnp.ones(n, bool)
+
+
+def jnp_arange(n):
+    import jax.numpy as jnp
+
+    return jnp.arange(n, dtype=jnp.int32)
+
+
 def agreement(ok_a, cost_a, ok_b, cost_b):
     both = ok_a & ok_b
     rho = spearmanr(cost_a[both], cost_b[both]).statistic if both.sum() > 2 else float("nan")
@@ -182,6 +240,11 @@ def main() -> None:
     )
     ap.add_argument(
         "--labels-run", type=int, default=0, help="also time generate_labels on this many samples"
+    )
+    ap.add_argument("--repeats", type=int, default=3, help="timed GPU runs (median reported)")
+    ap.add_argument("--audit", type=int, default=2000, help="GPU paths audited by MuJoCo C")
+    ap.add_argument(
+        "--stack-scenes", type=int, default=0, help="check a stacked kernel of this many scenes"
     )
     ap.add_argument("--out", default=None, help="JSON output path")
     args = ap.parse_args()
@@ -240,23 +303,56 @@ def main() -> None:
         from mjx_reorient.batch import collision_mjx
 
         params = collision_mjx.make_sphere_kernel(scene)
-        planner = bp.BatchedPlanner(
-            bp.kernel_check_fn(collision_mjx.check_config, params),
-            replace(pcfg, batch_size=args.batch_gpu),
-        )
+        check = bp.kernel_check_fn(collision_mjx.check_config, params)
+        gcfg = replace(pcfg, batch_size=args.batch_gpu)
+        # Baseline of the same run: the tail not compacted (compact_min=0), then the default.
+        base = bp.BatchedPlanner(check, replace(gcfg, compact_min=0))
+        res0, row0 = run_batched(base, qs[: args.n_gpu], qg[: args.n_gpu], warmup=True)
+        row0["speedup_vs_ompl"] = row0["labels_per_s"] / ompl["labels_per_s"]
+        report["batched_gpu_uncompacted"] = row0
+        print(f"batched GPU, no compaction: {row0['labels_per_s']:.0f} labels/s "
+              f"({row0['speedup_vs_ompl']:.0f}x OMPL), timing {row0['timing']}", flush=True)  # fmt: skip
+        planner = bp.BatchedPlanner(check, gcfg)
         res, row = run_batched(planner, qs[: args.n_gpu], qg[: args.n_gpu], warmup=True)
+        reps = [row["wall_s"]]
+        for _ in range(max(0, args.repeats - 1)):
+            t0 = time.perf_counter()
+            planner.plan(qs[: args.n_gpu], qg[: args.n_gpu], seed=0)
+            reps.append(time.perf_counter() - t0)
+        row["wall_s_repeats"] = reps
+        row["wall_s_median"] = float(np.median(reps))
+        row["labels_per_s_median"] = args.n_gpu / row["wall_s_median"]
+        row["slot_batches"] = planner.last_slot_batches
         try:
             row["peak_gpu_bytes"] = int(jax.devices()[0].memory_stats()["peak_bytes_in_use"])
         except Exception:  # noqa: BLE001 (memory_stats is backend-specific)
             row["peak_gpu_bytes"] = None
-        row["dense_valid"] = dense_fraction(dense_checkers, res, args.dense_limit)
-        row["speedup_vs_ompl"] = row["labels_per_s"] / ompl["labels_per_s"]
-        row["seconds_per_10k"] = 1e4 / row["labels_per_s"]
+        row["same_as_uncompacted"] = {
+            k: bool(np.array_equal(getattr(res, k), getattr(res0, k)))
+            for k in ("success", "status", "iterations", "lengths", "cost")
+        }
+        row["max_path_diff_vs_uncompacted"] = float(
+            np.abs(res.paths - res0.paths).max() if res.paths.shape == res0.paths.shape else -1
+        )
+        if args.dense_limit:
+            row["dense_valid"] = dense_fraction(dense_checkers, res, args.dense_limit)
+        audit = bp.audit_paths(res, checker, n=args.audit, seed=1).to_dict()
+        audit["invalid"] = audit["invalid"][:20]
+        row["audit"] = audit
+        row["speedup_vs_ompl"] = row["labels_per_s_median"] / ompl["labels_per_s"]
+        row["seconds_per_10k"] = 1e4 / row["labels_per_s_median"]
         report["batched_gpu"] = row
         main_res, main_n = res, args.n_gpu
-        print(f"batched GPU: {row['labels_per_s']:.0f} labels/s ({row['speedup_vs_ompl']:.0f}x OMPL), "
+        print(f"batched GPU: {row['labels_per_s_median']:.0f} labels/s ({row['speedup_vs_ompl']:.0f}x OMPL), "
               f"{row['seconds_per_10k']:.2f} s per 10k, compile {row['compile_s']:.1f} s, "
-              f"dense valid {row['dense_valid']}", flush=True)  # fmt: skip
+              f"timing {row['timing']}, slots {row['slot_batches']}, "
+              f"same as uncompacted {row['same_as_uncompacted']}, audit {row['audit']}", flush=True)  # fmt: skip
+        if args.stack_scenes:
+            try:
+                report["stacked_kernel"] = stacked_kernel_check(args.stack_scenes)
+            except Exception as e:  # noqa: BLE001 - keep the run's other figures
+                report["stacked_kernel"] = {"error": f"{type(e).__name__}: {e}"}
+            print(f"stacked kernel: {report['stacked_kernel']}", flush=True)
 
     if main_res is not None:
         n_a = min(args.n_agree, main_n, n_o)

@@ -2,7 +2,9 @@
 # The GPU runs of issue 4 in one device call (see BENCHMARKS.md): batched planner vs OMPL on one
 # query set, the default PCE dataset through the CLI, and collision-kernel throughput.
 # Usage (on the GPU machine, repository root): OUT=dir bash experiments/gpu_labels.sh [steps]
-# Steps: labels dataset collision (default: all three). Each step has its own time limit.
+# Steps: planner labels dataset collision (default: labels dataset collision). Each step has its
+# own time limit. planner (issue 10): compacted vs uncompacted planner on the same 10k queries,
+# OMPL on 1,000 of them, the MuJoCo C audit of 2,000 paths, a stacked 4-scene kernel.
 set -u
 OUT=${OUT:-gpu_out}
 mkdir -p "$OUT"
@@ -15,6 +17,10 @@ python3 -c "import jax; print(jax.__version__, jax.devices())" >> "$OUT/gpu.txt"
 for step in $steps; do
   start=$(date +%s)
   case $step in
+    planner)
+      timeout "${PLANNER_S:-480}" python3 experiments/bench_labels.py --gpu --n-cpu 0 \
+        --n-gpu "${N_GPU:-10000}" --batch-gpu "${BATCH_GPU:-4096}" --out "$OUT/planner.json" \
+        --audit 2000 --repeats 3 --stack-scenes 4 > "$OUT/planner.log" 2>&1 ;;
     labels)
       timeout "${LABELS_S:-230}" python3 experiments/bench_labels.py --gpu --n-cpu 0 \
         --n-gpu "${N_GPU:-10000}" --batch-gpu "${BATCH_GPU:-4096}" --out "$OUT/labels.json" \

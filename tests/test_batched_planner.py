@@ -254,7 +254,7 @@ def test_compacted_tail_gives_the_same_labels(checker, queries, result):
     The same RNG stream and the same decisions (iterations, waypoints, costs); the waypoints
     agree to float32 round-off (XLA may vectorize a row's arithmetic differently per shape).
     """
-    cfg = replace(CFG, compact_min=2)
+    cfg = replace(CFG, compact_min=1)
     pl = bp.BatchedPlanner(bp.mujoco_check_fn(checker), cfg)
     again = pl.plan(*queries, seed=0)
     assert len(pl.last_slot_batches) > 1 and pl.last_slot_batches[0] == CFG.batch_size

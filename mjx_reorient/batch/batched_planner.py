@@ -146,7 +146,7 @@ class BatchedPlannerConfig:
     """Most configurations per packed collision call (straight lines, validation); >= 2048."""
     compact_min: int = 64
     """Smallest slot batch of the compacted RRT tail: once the queue is empty the running slots
-    move into ``batch_size / 2**k`` slots, not below this; 0 switches compaction off."""
+    move into ``batch_size / 4**k`` slots, not below this; 0 switches compaction off."""
 
     def __post_init__(self):
         ints = (
@@ -387,10 +387,10 @@ class BatchedPlanner:
             batch = int(st[0])
             f = self._jit(lambda state: rrt.rrt_shrink(state, batch), 1)
         elif kind == "shortcut":
-            width = int(st[0])
+            width, block = int(st[0]), int(st[1])
             f = self._jit(
                 lambda prm, c, s, g, p, n, lf, need, ids, k: shortcut_stage(
-                    b(prm, c, carry), cfg, width, s, g, p, n, lf, need, ids, k
+                    b(prm, c, carry), cfg, width, s, g, p, n, lf, need, ids, k, block
                 ),
                 10,
                 (0, 9),
@@ -653,7 +653,7 @@ class BatchedPlanner:
         self.last_slot_batches = []
         while True:
             smaller = [z for z in sizes if z < b]
-            low = b // 2 if smaller else 0
+            low = max(smaller) if smaller else 0
             self.last_slot_batches.append(b)
             state, running = stage(f"rrt:{low}:{carry}", "rrt_s", prm, c, s, g, kid, state, key)
             if low == 0:
@@ -667,9 +667,13 @@ class BatchedPlanner:
         t0 = time.perf_counter()
         longest = max(2, int(np.max(np.asarray(lengths))))
         width = max(8, 1 << (longest - 1).bit_length())
+        # Shortcut blocks as large as the solved paths of the busiest device need (a power of
+        # two of at least 64, at most shortcut_batch): a round costs what its rows cost.
+        n_sc = int(np.asarray(solved).reshape(self.n_shards, -1).sum(axis=1).max())
+        block = min(self.config.shortcut_batch, max(64, 1 << max(n_sc - 1, 0).bit_length()))
         timing["host_s"] += time.perf_counter() - t0
         paths, lengths = stage(
-            f"shortcut:{width}:{carry}",
+            f"shortcut:{width}:{block}:{carry}",
             "shortcut_s",
             prm,
             c,

@@ -8,8 +8,8 @@ iteration, every edge checked at configurations ``resolution`` apart in one batc
 The stage runs in *phases* driven by the planner's shell (:func:`rrt_init`, :func:`rrt_phase`,
 :func:`rrt_shrink`). A phase of B slots iterates; every ``refill_every`` iterations the finished
 slots hand their paths out (ancestor look-up by pointer doubling) and take the next queries from
-the queue on the device. Once the queue is empty and at most half the slots still run, the phase
-ends and the running slots are gathered into a smaller batch (``B / 2**k``, at least
+the queue on the device. Once the queue is empty and at most a quarter of the slots still run, the phase
+ends and the running slots are gathered into a smaller batch (``B / 4**k``, at least
 ``compact_min``: a few bucketed shapes, each compiled once), so the tail of slow queries costs
 what its own slots need instead of a full batch's tree operations.
 
@@ -181,10 +181,12 @@ class RRTState(NamedTuple):
 
 
 def slot_sizes(batch_size: int, compact_min: int) -> list[int]:
-    """The slot batches the compacted tail uses: ``batch_size >> k`` down to ``compact_min``."""
+    """The slot batches the compacted tail uses: ``batch_size / 4**k`` down to ``compact_min``.
+
+    Steps of 4 keep the compilations few (one phase and one shrink per size)."""
     sizes = [int(batch_size)]
-    while compact_min > 0 and sizes[-1] // 2 >= compact_min:
-        sizes.append(sizes[-1] // 2)
+    while compact_min > 0 and sizes[-1] // 4 >= compact_min:
+        sizes.append(sizes[-1] // 4)
     return sizes
 
 

@@ -184,6 +184,7 @@ def shortcut_stage(
     need,
     key_ids,
     base_key,
+    block: int | None = None,
 ):
     """Shortcut the paths where ``need`` holds, ``batch_size`` at a time (compacted first).
 
@@ -195,7 +196,7 @@ def shortcut_stage(
     line = jnp.broadcast_to(goals[:, None, :], paths.shape).at[:, 0].set(starts)
     paths = jnp.where(line_free[:, None, None], line, paths)
     lengths = jnp.where(line_free, 2, jnp.where(need, lengths, 0))
-    m = min(cfg.shortcut_batch, nq)
+    m = min(cfg.shortcut_batch, nq) if block is None else min(block, nq)
     base = jax.random.fold_in(jax.random.wrap_key_data(base_key), 1)
     order = jnp.argsort(~need, stable=True).astype(jnp.int32)
     n_need = jnp.sum(need)
