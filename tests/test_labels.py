@@ -18,8 +18,15 @@ from mjx_reorient.motion import costs
 # The CLI builds its planner settings as replace(BatchedPlannerConfig(), batch_size, max_iters);
 # the tests use the same so that one compiled planner serves them all.
 PLANNER = replace(BatchedPlannerConfig(), batch_size=32, max_iters=100)
+# The paper's random-pose mode (the solver-domain mode is tested in tests/test_queries.py).
 CFG = labels.LabelConfig(
-    n_train=48, n_test=16, seed=5, scene_seeds=(0, 1), planner=PLANNER, chunk_size=24
+    n_train=48,
+    n_test=16,
+    seed=5,
+    scene_seeds=(0, 1),
+    planner=PLANNER,
+    chunk_size=24,
+    queries="random",
 )
 
 
@@ -162,6 +169,10 @@ def test_bad_configs_raise_invalid_config():
         labels.LabelConfig(scene_seeds=())
     with pytest.raises(InvalidConfig, match="n_train"):
         labels.LabelConfig(n_train=-1)
+    with pytest.raises(InvalidConfig, match="queries"):
+        labels.LabelConfig(queries="grid")
+    with pytest.raises(InvalidConfig, match="unknown library objects"):
+        labels.LabelConfig(objects="box_00,teapot")
 
 
 def test_cli_labels(full, tmp_path, capsys):
@@ -170,7 +181,7 @@ def test_cli_labels(full, tmp_path, capsys):
     out_full, _ = full
     out = tmp_path / "cli"
     argv = ["labels", "--n", "48", "--n-test", "16", "--seed", "5", "--out", str(out), "--backend", "cpu",
-            "--batch-size", "32", "--max-iters", "100", "--scenes", "0,1", "--chunk-size", "24", "--no-progress"]  # fmt: skip
+            "--batch-size", "32", "--max-iters", "100", "--scenes", "0,1", "--chunk-size", "24", "--no-progress", "--queries", "random"]  # fmt: skip
     assert main(argv) == 0
     assert "wrote" in capsys.readouterr().out
     _same(labels.load_labels(out, "test"), labels.load_labels(out_full, "test"))

@@ -32,6 +32,8 @@ near the goal pose as an obstacle).
 
 from __future__ import annotations
 
+import warnings
+
 import numpy as np
 from scipy.spatial.transform import Rotation
 
@@ -111,7 +113,9 @@ def pose_features(tcp: np.ndarray, encoding: str = "euler") -> np.ndarray:
     tcp = _as_tcp(tcp, "tcp")
     rmat = tcp[:, :3, :3]
     if encoding == "euler":
-        r = Rotation.from_matrix(rmat).as_euler("xyz") if len(tcp) else np.zeros((0, 3))
+        with warnings.catch_warnings():  # gimbal lock: scipy's angles are still a valid encoding
+            warnings.simplefilter("ignore", UserWarning)
+            r = Rotation.from_matrix(rmat).as_euler("xyz") if len(tcp) else np.zeros((0, 3))
     else:
         r = rmat[:, :, :2].transpose(0, 2, 1).reshape(-1, 6)
     return np.concatenate([tcp[:, :3, 3], r], axis=1)

@@ -70,23 +70,50 @@ __all__ = [
     "load_labels",
 ]
 
-FORMAT = "mjx_reorient.labels/1"
+QUERY_MODES = ("solver", "random")
+"""Label query modes (:attr:`LabelConfig.queries`)."""
+
+FORMAT = "mjx_reorient.labels/2"
 """Format tag written into ``config.json`` and ``metadata.json``."""
 
-_ARRAYS = (
+_COMMON = (
     "x",
     "start_pose",
     "goal_pose",
+    "carrying",
+    "extents",
     "q_start",
     "q_goal",
     "cost",
     "success",
     "path_len",
     "scene_id",
-    "ik_ok",
-    "hard",
+    "object_name",
     "index",
 )
+_ARRAYS = {
+    "random": _COMMON + ("ik_ok", "hard"),
+    "solver": _COMMON + ("kind", "stage", "final_retreat"),
+}
+"""npz keys of each query mode (see the module docstring)."""
+
+
+def _object_names(objects: str) -> list[str]:
+    from mjx_reorient.world.objects import library_split
+
+    if objects in ("train", "test", "all"):
+        return library_split(objects)
+    names = [n.strip() for n in str(objects).split(",") if n.strip()]
+    if not names:
+        raise InvalidConfig(f"LabelConfig.objects: no object names in {objects!r}")
+    valid = set(library_split("all"))
+    bad = [n for n in names if n not in valid]
+    if bad:
+        raise InvalidConfig(
+            f"LabelConfig.objects: unknown library objects {bad}; valid: 'train', 'test', 'all' "
+            "or names such as box_00"
+        )
+    return names
 
 
 @dataclass(frozen=True)
@@ -118,6 +145,14 @@ class LabelConfig:
     """Largest horizontal distance in [m] of a hard pose from the clutter item it is next to."""
     max_tilt: float = 0.6
     """Largest angle in [rad] between the approach axis and straight down."""
+    queries: str = "solver"
+    """``"solver"``: the sequencer's segments between grasps of library objects at stable and
+    candidate poses (:mod:`mjx_reorient.batch.queries`, labelled by
+    :mod:`mjx_reorient.batch.segment_labels`); ``"random"``: the paper's random tcp pose pairs
+    with an empty hand and no straight pieces."""
+    objects: str = "train"
+    """Solver mode: library objects of the scenes, a split of ``objects.library_split``
+    (``"train"``, ``"test"`` = the held-out objects, ``"all"``) or comma-separated names."""
     encoding: str = "euler"
     """Input encoding, one of :data:`ENCODINGS` (``"euler"``: the paper's pose pair + carrying +
     extents, 16-D; columns in :mod:`mjx_reorient.batch.encoding`)."""
@@ -147,6 +182,11 @@ class LabelConfig:
                 f"LabelConfig.scene_seeds must be integers >= 0, got {self.scene_seeds!r}"
             )
         object.__setattr__(self, "scene_seeds", tuple(int(s) for s in seeds))
+        if self.queries not in QUERY_MODES:
+            raise InvalidConfig(
+                f"LabelConfig.queries: {self.queries!r} not known; valid: {list(QUERY_MODES)}"
+            )
+        _object_names(self.objects)
         if self.encoding not in ENCODINGS:
             raise InvalidConfig(
                 f"LabelConfig.encoding: {self.encoding!r} not known; valid: {list(ENCODINGS)}"
@@ -382,6 +422,7 @@ class _Scenes:
             np.array([c.pose[:2] for c in p.clutter] + [p.start_pose[:2]]) for p in self.problems
         ]
         self.seeds = cfg.scene_seeds
+        self.object_names = [p.object_source.get("library", "mesh") for p in self.problems]
         self.backend = backend
         self.cpu = bp.mujoco_check_fn(self.checkers)
         if backend == "cpu":
@@ -438,6 +479,25 @@ def _platform(backend: str) -> str | None:
 class _Labeller:
     def __init__(self, cfg: LabelConfig, backend: str, devices: int | None = None):
         self.cfg = cfg
+        self.timing = dict(
+            ik_s=0.0, plan_s=0.0, compile_s=0.0, verify_s=0.0, fallback_s=0.0, pieces_s=0.0
+        )
+        self.counts = dict(dense_rejected=0, replanned_on_cpu=0, rescued_on_cpu=0)
+        if cfg.queries == "solver":
+            from mjx_reorient.batch.queries import SceneSet
+            from mjx_reorient.batch.segment_labels import SegmentLabeller
+            from mjx_reorient.motion.sequence import SequenceConfig
+
+            t0 = time.perf_counter()
+            self.scene_set = SceneSet(cfg.scene_seeds, _object_names(cfg.objects), cfg.n_clutter)
+            self.segments = SegmentLabeller(
+                self.scene_set, SequenceConfig(), cfg.planner, cfg.ik_seeds, cfg.seed
+            )
+            import jax
+
+            self.devices = jax.local_devices(backend="cpu")[:1]
+            self.setup_s = time.perf_counter() - t0
+            return
         self.scenes = _Scenes(cfg, backend)
         mesh = sharding.query_mesh(devices, _platform(backend))
         self.devices = list(mesh.devices.flat)
@@ -447,8 +507,6 @@ class _Labeller:
         else:
             self.planner = BatchedPlanner(self.scenes.check, cfg.planner, mesh=mesh)
         self._cpu_planner: BatchedPlanner | None = None
-        self.timing = dict(ik_s=0.0, plan_s=0.0, compile_s=0.0, verify_s=0.0, fallback_s=0.0)
-        self.counts = dict(dense_rejected=0, replanned_on_cpu=0, rescued_on_cpu=0)
 
     def _cpu(self) -> BatchedPlanner:
         """The MuJoCo C planner for the GPU backend's second opinions, on the host's CPU."""
@@ -460,11 +518,52 @@ class _Labeller:
             self._cpu_planner = BatchedPlanner(self.scenes.cpu, cfg, device=cpu)
         return self._cpu_planner
 
+    def describe(self) -> list[dict]:
+        if self.cfg.queries == "solver":
+            return [
+                {"seed": s, **d}
+                for s, d in zip(self.cfg.scene_seeds, self.scene_set.describe(), strict=True)
+            ]
+        return self.scenes.describe()
+
+    def _solver_chunk(self, idx: np.ndarray) -> dict:
+        from mjx_reorient.batch.queries import sample_queries
+        from mjx_reorient.geometry import matrix_to_pose
+
+        cfg = self.cfg
+        q = sample_queries(self.scene_set, cfg.seed, idx)
+        before = dict(self.segments.timing)
+        lab = self.segments.label(q)
+        for key in ("ik_s", "plan_s", "compile_s"):
+            self.timing[key] += self.segments.timing[key] - before[key]
+        self.timing["pieces_s"] += self.segments.timing["pieces_s"] - before["pieces_s"]
+        names = np.array([self.scene_set.scenes[s].object_name for s in q.scene_id])
+        return {
+            "x": encode(q.start_tcp, q.goal_tcp, q.carrying, q.extents, cfg.encoding),
+            "start_pose": matrix_to_pose(q.start_tcp),
+            "goal_pose": matrix_to_pose(q.goal_tcp),
+            "carrying": q.carrying,
+            "extents": q.extents,
+            "q_start": lab["q_start"],
+            "q_goal": lab["q_goal"],
+            "cost": lab["cost"],
+            "success": lab["success"],
+            "path_len": lab["path_len"],
+            "scene_id": q.scene_id.astype(np.int32),
+            "object_name": names,
+            "index": idx.astype(np.int64),
+            "kind": q.kind,
+            "stage": lab["stage"],
+            "final_retreat": q.final_retreat,
+        }
+
     def chunk(self, k: int) -> dict:
         """Arrays of chunk ``k`` (pure in (config, k) up to the backend)."""
         cfg = self.cfg
         lo = k * cfg.chunk_size
         idx = np.arange(lo, min(lo + cfg.chunk_size, cfg.n_total))
+        if cfg.queries == "solver":
+            return self._solver_chunk(idx)
         n = len(idx)
         sid = np.zeros(n, np.int32)
         hard = np.zeros(n, bool)
@@ -507,12 +606,15 @@ class _Labeller:
             "x": encode_poses(sp, gp, cfg.encoding),
             "start_pose": sp,
             "goal_pose": gp,
+            "carrying": np.zeros(n, bool),
+            "extents": np.zeros((n, 3)),
             "q_start": qs,
             "q_goal": qg,
             "cost": cost,
             "success": success,
             "path_len": plen,
             "scene_id": sid,
+            "object_name": np.array([self.scenes.object_names[j] for j in sid]),
             "ik_ok": ik_ok,
             "hard": hard,
             "index": idx.astype(np.int64),
@@ -571,10 +673,10 @@ def _chunk_path(out_dir: Path, k: int) -> Path:
     return out_dir / "chunks" / f"chunk_{k:05d}.npz"
 
 
-def _load_chunk(path: Path) -> dict | None:
+def _load_chunk(path: Path, keys) -> dict | None:
     try:
         with np.load(path) as z:
-            return {k: z[k] for k in _ARRAYS}
+            return {k: z[k] for k in keys}
     except (OSError, ValueError, KeyError, EOFError):
         return None
 
@@ -699,8 +801,9 @@ def generate_labels(
     def size(k):
         return min(config.chunk_size, config.n_total - k * config.chunk_size)
 
+    keys = _ARRAYS[config.queries]
     mine = sharding.process_chunks(config.n_chunks)
-    todo = [k for k in mine if _load_chunk(_chunk_path(out_dir, k)) is None]
+    todo = [k for k in mine if _load_chunk(_chunk_path(out_dir, k), keys) is None]
     done_samples = sum(size(k) for k in mine if k not in todo)
     run_todo = todo if max_chunks is None else todo[: max(0, int(max_chunks))]
     labeller = None
@@ -732,7 +835,7 @@ def generate_labels(
     missing = []
     if n_proc > 1:  # the other processes' chunks too
         missing = [k for k in range(config.n_chunks) if k not in mine]
-        missing = [k for k in missing if _load_chunk(_chunk_path(out_dir, k)) is None]
+        missing = [k for k in missing if _load_chunk(_chunk_path(out_dir, k), keys) is None]
         remaining += len(missing)
         done_samples = (
             config.n_total
@@ -747,8 +850,8 @@ def generate_labels(
     complete = remaining == 0
     if complete:
         t0 = time.perf_counter()
-        parts = [_load_chunk(_chunk_path(out_dir, k)) for k in range(config.n_chunks)]
-        data = {k: np.concatenate([p[k] for p in parts]) for k in _ARRAYS}
+        parts = [_load_chunk(_chunk_path(out_dir, k), keys) for k in range(config.n_chunks)]
+        data = {k: np.concatenate([p[k] for p in parts]) for k in keys}
         if not np.array_equal(data["index"], np.arange(config.n_total)):
             raise InvalidConfig(
                 f"out dir {out_dir}: chunk files do not cover 0..{config.n_total - 1}; use an empty directory"
@@ -761,17 +864,30 @@ def generate_labels(
         timing["total_s"] = time.perf_counter() - t_start
         meta_path = out_dir / "metadata.json"
         old_meta = json.loads(meta_path.read_text()) if meta_path.exists() else {}
-        scenes = labeller.scenes.describe() if labeller else old_meta.get("scenes")
+        scenes = labeller.describe() if labeller else old_meta.get("scenes")
         if scenes is None:
             scenes = [{"seed": s} for s in config.scene_seeds]
         counts = dict(old_meta.get("counts", {}))
         if labeller:
             for key, v in labeller.counts.items():
                 counts[key] = counts.get(key, 0) + v if old_meta else v
+        if config.queries == "random":
+            counts.update(
+                ik_failure_rate=float(1.0 - data["ik_ok"].mean()),
+                hard_fraction=float(data["hard"].mean()),
+            )
+        else:
+            from mjx_reorient.batch.segment_labels import STAGES
+
+            counts["stages"] = {
+                name: int(np.sum(data["stage"] == i)) for i, name in enumerate(STAGES)
+            }
         counts.update(
             success_rate=float(data["success"].mean()),
-            ik_failure_rate=float(1.0 - data["ik_ok"].mean()),
-            hard_fraction=float(data["hard"].mean()),
+            mean_cost_success=float(data["cost"][data["success"]].mean())
+            if data["success"].any()
+            else None,
+            carrying_fraction=float(data["carrying"].mean()),
             mean_cost=float(data["cost"].mean()),
         )
         meta = {
@@ -782,7 +898,9 @@ def generate_labels(
             "encoding": config.encoding,
             "input_dim": input_dim(config.encoding),
             "scenes": scenes,
-            "object": "the problem's object rests at its start pose and is an obstacle",
+            "object": "the problem's object rests at its start pose and is an obstacle"
+            if config.queries == "random"
+            else "solver-domain segments (mjx_reorient.batch.queries)",
             "planner": config.planner.to_dict(),
             "config": config.to_dict(),
             "backend": backend,

@@ -24,12 +24,21 @@ __all__ = ["register", "cmd_labels", "config_from_args"]
 
 
 def _int_list(text: str) -> tuple[int, ...]:
+    """``"0,1,2"`` or ranges ``"100..103"`` (inclusive), mixed: ``"0,5..7"``."""
+    out: list[int] = []
     try:
-        return tuple(int(v) for v in text.split(",") if v.strip())
+        for v in text.split(","):
+            v = v.strip()
+            if ".." in v:
+                a, b = v.split("..")
+                out += range(int(a), int(b) + 1)
+            elif v:
+                out.append(int(v))
     except ValueError:
         raise argparse.ArgumentTypeError(
-            f"expected comma-separated integers, got {text!r}"
+            f"expected comma-separated integers or ranges a..b, got {text!r}"
         ) from None
+    return tuple(out)
 
 
 def register(subparsers) -> None:
@@ -39,10 +48,12 @@ def register(subparsers) -> None:
     d = LabelConfig()
     p = subparsers.add_parser(
         "labels",
-        help="generate the PCE dataset: random tcp start/goal poses labelled with batched plans",
-        description="Random end-effector start/goal poses above the table of cluttered scenes, solved "
-        "with IK, planned with the batched RRT-Connect and labelled with the paper's cost. Resumable: "
-        "run the same command again to continue.",
+        help="generate the PCE dataset: the solver's segments (or random tcp pose pairs) "
+        "labelled with batched plans",
+        description="Solver-domain segments (free transits between grasps, carrying transits "
+        "from a pick to a place, with their straight pieces) in cluttered scenes, or the paper's "
+        "random tcp pose pairs, labelled with the sequencer's cost. Resumable: run the same "
+        "command again to continue.",
     )
     p.add_argument(
         "--n", type=int, default=d.n_train, help=f"training samples (default {d.n_train})"
@@ -63,7 +74,21 @@ def register(subparsers) -> None:
     )
     p.add_argument("--encoding", choices=ENCODINGS, default=d.encoding, help="pose encoding of x")
     p.add_argument(
+        "--queries",
+        choices=("solver", "random"),
+        default=d.queries,
+        help="solver: the sequencer's segments between grasps (default); random: the paper's "
+        "random tcp pose pairs, empty hand",
+    )
+    p.add_argument(
+        "--objects",
+        default=d.objects,
+        help="solver mode: scene objects, a library split (train, test = held out, all) or "
+        f"comma-separated names (default {d.objects})",
+    )
+    p.add_argument(
         "--scenes",
+        "--scene-seeds",
         type=_int_list,
         default=d.scene_seeds,
         help=f"comma-separated sample_problem seeds of the scenes (default {','.join(map(str, d.scene_seeds))})",
@@ -137,6 +162,8 @@ def config_from_args(args):
         n_test=args.n_test,
         seed=args.seed,
         scene_seeds=tuple(args.scenes),
+        queries=args.queries,
+        objects=args.objects,
         hard_fraction=args.hard_fraction,
         encoding=args.encoding,
         planner=planner,
@@ -187,7 +214,13 @@ def cmd_labels(args) -> int:
     t = run.timing
     print(
         f"wrote {out / 'train.npz'} ({cfg.n_train}) and {out / 'test.npz'} ({cfg.n_test}): "
-        f"success {c['success_rate']:.1%}, IK failures {c['ik_failure_rate']:.1%}, mean cost {c['mean_cost']:.2f}"
+        f"success {c['success_rate']:.1%}, "
+        + (
+            f"IK failures {c['ik_failure_rate']:.1%}, "
+            if "ik_failure_rate" in c
+            else f"carrying {c['carrying_fraction']:.1%}, "
+        )
+        + f"mean cost {c['mean_cost']:.2f}"
     )
     print(
         f"timing: total {t.get('total_s', 0):.1f} s, IK {t.get('ik_s', 0):.1f} s, planning {t.get('plan_s', 0):.1f} s "

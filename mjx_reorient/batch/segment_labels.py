@@ -1,0 +1,388 @@
+"""Labels of solver-domain queries (:mod:`mjx_reorient.batch.queries`): the sequencer's segments.
+
+Each query is planned as :class:`~mjx_reorient.motion.sequence.Sequencer` plans it, piece by
+piece, but for a whole chunk of queries at once:
+
+1. *Grasp IK* (``ik_jax.solve``, all targets and ``1 + ik_seeds`` starts in one batched call, the
+   first start the home configuration as the sequencer seeds grasps): the grasp to take (free) or
+   the held grasp (carry), and for a regrasp the released grasp; the first converged start that
+   is collision-free with the object resting at its pose wins.
+2. *Straight pieces* (``ik_jax.straight``, all in one call): the retreat after a release, the
+   approach to the grasp (solved backwards from the grasp, as the sequencer does), the lift; for a
+   carry then the placement IK (seeded at the lift's top), the set-down and the final retreat.
+   Every piece is resampled at 0.05 rad and checked densely (``check_path``) in the state the
+   sequencer checks it in (object resting; held with table contact tolerated for lift and
+   set-down).
+3. *Transits* (:class:`~mjx_reorient.batch.batched_planner.BatchedPlanner`): queries sharing a
+   checker state (scene and resting pose for free transits; scene and held grasp for carries)
+   in one planner call each.
+4. *Cost*: ``costs.segment_cost`` of the pieces, the sequencer's own function; ``FAIL_COST`` when
+   an IK, straight piece or transit fails (``stage`` tells which).
+
+The collision checker is MuJoCo C (``CollisionChecker``, the sequencer's padding) on every
+backend, so the labels equal in distribution what the sequencer charges.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+
+import numpy as np
+
+from mjx_reorient.batch import ik_jax
+from mjx_reorient.batch.queries import CARRY, FREE_HOME, FREE_REGRASP, Queries, SceneSet
+from mjx_reorient.geometry import invert
+from mjx_reorient.motion import costs
+from mjx_reorient.world import robot
+
+__all__ = ["STAGES", "SegmentLabeller"]
+
+STAGES = (
+    "ok",
+    "no_grasp",
+    "grasp_ik",
+    "release_ik",
+    "retreat",
+    "approach",
+    "lift",
+    "place_ik",
+    "set_down",
+    "final_retreat",
+    "transit",
+)
+"""Values of the ``stage`` array: where a query failed (``"ok"``: it did not)."""
+
+
+def _bucket(n: int, base: int = 64) -> int:
+    """Padded batch size (powers of two from ``base``), so the jitted IK compiles few shapes."""
+    b = base
+    while b < n:
+        b *= 2
+    return b
+
+
+@dataclass
+class _Piece:
+    rows: np.ndarray  # query rows
+    q_from: np.ndarray  # (R, 7)
+    t_to: np.ndarray  # (R, 4, 4)
+
+
+def _translate_local(t: np.ndarray, d: float) -> np.ndarray:
+    out = t.copy()
+    out[:, :3, 3] = t[:, :3, 3] + d * t[:, :3, 2]
+    return out
+
+
+def _translate_world_z(t: np.ndarray, dz: float) -> np.ndarray:
+    out = t.copy()
+    out[:, 2, 3] += dz
+    return out
+
+
+class SegmentLabeller:
+    """Plans chunks of solver-domain queries (see the module docstring).
+
+    Args:
+        scenes: the run's scenes.
+        seq: the sequencer's settings (approach, lift, retreat, Cartesian step, joint jump).
+        planner: the transit planner (built on ``mujoco_check_fn(checkers)``).
+        checkers: one ``CollisionChecker`` per scene, the planner's (states are set here).
+        ik_seeds: random IK starts after the first.
+        seed: the run's seed (IK starts, planner keys).
+    """
+
+    def __init__(self, scenes: SceneSet, seq, planner_config, ik_seeds: int, seed: int):
+        import jax
+
+        from mjx_reorient.batch.backends import mujoco_check_fn
+        from mjx_reorient.batch.batched_planner import BatchedPlanner
+        from mjx_reorient.motion.collision import CollisionChecker
+        from mjx_reorient.world.scene import Scene
+
+        self.scenes = scenes
+        self.seq = seq
+        self.ik_seeds = int(ik_seeds)
+        self.seed = int(seed)
+        # One MuJoCo C checker per (scene, resting pose): the planner's "scene" of a query.
+        self.checkers = []
+        self.ck_index: dict[tuple[int, int], int] = {}
+        for s, sc in enumerate(scenes.scenes):
+            scene = Scene(sc.problem)
+            for p, pose in enumerate(sc.poses):
+                ck = CollisionChecker(scene)
+                ck.set_object_pose(pose)
+                self.ck_index[(s, p)] = len(self.checkers)
+                self.checkers.append(ck)
+        cpu = jax.local_devices(backend="cpu")[0]
+        self.planner = BatchedPlanner(mujoco_check_fn(self.checkers), planner_config, device=cpu)
+        self.arm = ik_jax.make_arm_chain()
+        self.ik_cfg = ik_jax.JaxIKConfig(
+            max_iters=seq.ik.max_iters, pos_tol=seq.ik.pos_tol, rot_tol=seq.ik.rot_tol
+        )
+        self._key = jax.random.key(self.seed)
+        self._solve = jax.jit(ik_jax.solve, static_argnames=("n_seeds", "cfg"))
+        self._straight = jax.jit(
+            ik_jax.straight, static_argnames=("k_max", "max_joint_jump", "cfg")
+        )
+        self.timing = dict(ik_s=0.0, pieces_s=0.0, plan_s=0.0, compile_s=0.0)
+
+    # ------------------------------------------------------------------ states
+
+    def _checker(self, key):
+        """The checker of state ``key`` (``(scene, "free", pose)`` or ``(scene, "held" |
+        "held_table", grasp, width)``), put into that state."""
+        if key[1] == "free":
+            return self.checkers[self.ck_index[(key[0], key[2])]]
+        ck = self.checkers[self.ck_index[(key[0], 0)]]
+        # t_tcp_obj = (T(p) g)^-1 T(p) = g^-1 for the object-frame grasp g.
+        t_tcp_obj = invert(self.scenes.scenes[key[0]].grasps_obj[key[2]])
+        ck.set_attached(
+            t_tcp_obj, finger_opening=key[3], allow_table_contact=key[1] == "held_table"
+        )
+        return ck
+
+    def _done(self, key, ck) -> None:
+        if key[1] != "free":
+            ck.release(finger_opening=robot.MAX_OPENING)
+
+    # ------------------------------------------------------------------ batched IK
+
+    def _ik(self, targets, q_init, ids, states) -> tuple[np.ndarray, np.ndarray]:
+        """Collision-free IK of targets (M, 4, 4); ``states[k]`` sets the checker state of row
+        k (a callable returning the scene id). Returns (found (M,), q (M, 7))."""
+        m = len(targets)
+        if m == 0:
+            return np.zeros(0, bool), np.zeros((0, 7))
+        t0 = time.perf_counter()
+        b = _bucket(m)
+        tp = np.concatenate([targets, np.tile(np.eye(4), (b - m, 1, 1))])
+        qp = np.concatenate([q_init, np.tile(robot.HOME_Q, (b - m, 1))])
+        ip = np.concatenate([ids, np.zeros(b - m, np.int64)])
+        q, conv = self._solve(
+            self.arm, tp, qp, self._key, ip, n_seeds=self.ik_seeds, cfg=self.ik_cfg
+        )
+        q, conv = np.asarray(q)[:m].astype(np.float64), np.asarray(conv)[:m]
+        self.timing["ik_s"] += time.perf_counter() - t0
+        ok = conv.copy()
+        for key, rows in _groups(states):
+            r, s = np.nonzero(conv[rows])
+            if len(r):
+                ck = self._checker(key)
+                ok[rows[r], s] = ck.is_valid_batch(q[rows[r], s])
+                self._done(key, ck)
+        return ik_jax.first_valid(q, ok)
+
+    def _pieces(self, q_from, t_to, states):
+        """Straight moves; returns a list of resampled paths (None where a move fails)."""
+        m = len(q_from)
+        out: list = [None] * m
+        if m == 0:
+            return out
+        t0 = time.perf_counter()
+        cfg = self.seq
+        from_tcp = np.asarray(_fk(self, q_from))
+        dist = np.linalg.norm(t_to[:, :3, 3] - from_tcp[:, :3, 3], axis=1)
+        n = np.maximum(1, np.ceil(dist / cfg.cartesian_step)).astype(np.int32)
+        k_max = int(max(8, _bucket(int(n.max()), 8)))
+        b = _bucket(m)
+        qp = np.concatenate([q_from, np.tile(robot.HOME_Q, (b - m, 1))])
+        tp = np.concatenate([t_to, np.tile(np.eye(4), (b - m, 1, 1))])
+        npad = np.concatenate([n, np.ones(b - m, np.int32)])
+        path, ok = self._straight(
+            self.arm,
+            qp,
+            tp,
+            npad,
+            k_max=k_max,
+            max_joint_jump=float(cfg.max_joint_jump),
+            cfg=self.ik_cfg,
+        )
+        path, ok = np.asarray(path)[:m].astype(np.float64), np.asarray(ok)[:m]
+        self.timing["ik_s"] += time.perf_counter() - t0
+        t0 = time.perf_counter()
+        for key, rows in _groups(states):
+            rows = rows[ok[rows]]
+            if not len(rows):
+                continue
+            ck = self._checker(key)
+            for r in rows:
+                p = costs.resample_path(path[r, : n[r] + 1])
+                if ck.check_path(p):
+                    out[r] = p
+            self._done(key, ck)
+        self.timing["pieces_s"] += time.perf_counter() - t0
+        return out
+
+    # ------------------------------------------------------------------ the chunk
+
+    def label(self, q: Queries) -> dict:
+        """Labels of the queries ``q``: arrays ``cost``, ``success``, ``stage`` (index into
+        :data:`STAGES`), ``path_len`` (waypoints of the whole segment at 0.05 rad), ``q_start``,
+        ``q_goal`` (the configurations at the segment's ends; NaN where unknown)."""
+        cfg = self.seq
+        n = len(q)
+        stage = np.zeros(n, np.int8)
+        stage[q.kind < 0] = STAGES.index("no_grasp")
+        home = np.tile(robot.HOME_Q, (n, 1))
+        free = np.flatnonzero((q.kind == FREE_HOME) | (q.kind == FREE_REGRASP))
+        regr = np.flatnonzero(q.kind == FREE_REGRASP)
+        carry = np.flatnonzero(q.kind == CARRY)
+        sid, pa, pb, ga = q.scene_id, q.pose_a, q.pose_b, q.grasp_a
+        qid = q.index.astype(np.int64)
+
+        def fail(rows, name):
+            rows = rows[stage[rows] == 0]
+            stage[rows] = STAGES.index(name)
+
+        # 1. grasp IK, seeded at home, the object resting where it is grasped / released.
+        tg_rows = np.concatenate([free, regr, carry])
+        targets = np.concatenate([q.goal_tcp[free], q.start_tcp[regr], q.start_tcp[carry]])
+        st = [(int(sid[r]), "free", int(pb[r])) for r in np.concatenate([free, regr])]
+        st += [(int(sid[r]), "free", int(pa[r])) for r in carry]
+        ids = np.concatenate([qid[free] * 4, qid[regr] * 4 + 1, qid[carry] * 4])
+        found, qsol = self._ik(targets, home[tg_rows], ids, st)
+        nf, nr = len(free), len(regr)
+        q_grasp = np.full((n, 7), np.nan)
+        q_rel = np.full((n, 7), np.nan)
+        q_grasp[free] = qsol[:nf]
+        q_rel[regr] = qsol[nf : nf + nr]
+        q_grasp[carry] = qsol[nf + nr :]
+        fail(free[~found[:nf]], "grasp_ik")
+        fail(regr[~found[nf : nf + nr]], "release_ik")
+        fail(carry[~found[nf + nr :]], "grasp_ik")
+
+        # 2. straight pieces from the grasp configurations.
+        live = lambda rows: rows[stage[rows] == 0]  # noqa: E731
+        r_ret, r_app, r_lift = live(regr), live(free), live(carry)
+        qf = np.concatenate([q_rel[r_ret], q_grasp[r_app], q_grasp[r_lift]])
+        tt = np.concatenate(
+            [
+                _translate_local(q.start_tcp[r_ret], -cfg.retreat_distance),
+                _translate_local(q.goal_tcp[r_app], -cfg.approach_distance),
+                _translate_world_z(q.start_tcp[r_lift], cfg.lift_height),
+            ]
+        )
+        st = [(int(sid[r]), "free", int(pb[r])) for r in np.concatenate([r_ret, r_app])]
+        st += [(int(sid[r]), "held_table", int(ga[r]), float(q.width[r])) for r in r_lift]
+        got = self._pieces(qf, tt, st)
+        retreat = dict(zip(r_ret, got[: len(r_ret)], strict=True))
+        up = dict(zip(r_app, got[len(r_ret) : len(r_ret) + len(r_app)], strict=True))
+        lift = dict(zip(r_lift, got[len(r_ret) + len(r_app) :], strict=True))
+        fail(np.array([r for r, p in retreat.items() if p is None], int), "retreat")
+        fail(np.array([r for r, p in up.items() if p is None], int), "approach")
+        fail(np.array([r for r, p in lift.items() if p is None], int), "lift")
+
+        # 3. carries: placement IK from the lift's top, set-down, final retreat.
+        rc = live(carry)
+        tops = np.array([lift[r][-1] for r in rc]).reshape(-1, 7)
+        st = [(int(sid[r]), "held_table", int(ga[r]), float(q.width[r])) for r in rc]
+        found, q_place = self._ik(q.goal_tcp[rc], tops, qid[rc] * 4 + 2, st)
+        qp_all = np.full((n, 7), np.nan)
+        qp_all[rc] = q_place
+        fail(rc[~found], "place_ik")
+        rc = live(carry)
+        r_fin = rc[q.final_retreat[rc]]
+        qf = np.concatenate([qp_all[rc], qp_all[r_fin]])
+        tt = np.concatenate(
+            [
+                _translate_world_z(q.goal_tcp[rc], cfg.lift_height),
+                _translate_local(q.goal_tcp[r_fin], -cfg.retreat_distance),
+            ]
+        )
+        st = [(int(sid[r]), "held_table", int(ga[r]), float(q.width[r])) for r in rc]
+        st += [(int(sid[r]), "free", int(pb[r])) for r in r_fin]
+        got = self._pieces(qf, tt, st)
+        down = dict(zip(rc, got[: len(rc)], strict=True))
+        back = dict(zip(r_fin, got[len(rc) :], strict=True))
+        fail(np.array([r for r, p in down.items() if p is None], int), "set_down")
+        fail(np.array([r for r, p in back.items() if p is None], int), "final_retreat")
+
+        # 4. transits, all in one planner call: the scene of a query is its checker (scene and
+        # resting pose); a carry holds the object at its grasp with the grasp's width.
+        rf, rc = live(free), live(carry)
+        rr = np.concatenate([rf, rc]).astype(int)
+        transit: dict = {}
+        if len(rr):
+            qa = np.array(
+                [retreat[r][-1] if q.kind[r] == FREE_REGRASP else robot.HOME_Q for r in rf]
+                + [lift[r][-1] for r in rc]
+            ).reshape(-1, 7)
+            qb = np.array([up[r][-1] for r in rf] + [down[r][-1] for r in rc]).reshape(-1, 7)
+            ck = np.array(
+                [self.ck_index[(int(sid[r]), int(pb[r]))] for r in rf]
+                + [self.ck_index[(int(sid[r]), int(pa[r]))] for r in rc],
+                np.int32,
+            )
+            carrying = np.zeros(len(rr), bool)
+            carrying[len(rf) :] = True
+            attach = np.tile(np.eye(4), (len(rr), 1, 1))
+            finger = np.full(len(rr), robot.FINGER_MAX)
+            for j, r in enumerate(rc):
+                attach[len(rf) + j] = invert(self.scenes.scenes[int(sid[r])].grasps_obj[ga[r]])
+                finger[len(rf) + j] = q.width[r] / 2.0
+            t0 = time.perf_counter()
+            res = self.planner.plan(
+                qa,
+                qb,
+                seed=self.seed,
+                query_ids=qid[rr],
+                scene_id=ck,
+                attach_T=attach,
+                carrying=carrying,
+                finger=finger,
+            )
+            self.timing["plan_s"] += time.perf_counter() - t0
+            self.timing["compile_s"] += res.timing.get("compile_s", 0.0)
+            for j, r in enumerate(rr):
+                transit[r] = res.path(j) if res.success[j] else None
+        fail(np.array([r for r, p in transit.items() if p is None], int), "transit")
+
+        # 5. the sequencer's cost of the pieces.
+        cost = np.full(n, costs.FAIL_COST)
+        plen = np.zeros(n, np.int64)
+        for r in np.flatnonzero(stage == 0):
+            if q.kind[r] == CARRY:
+                pieces = [lift[r], transit[r], down[r][::-1]]
+                if q.final_retreat[r]:
+                    pieces.append(back[r])
+            else:
+                pieces = ([retreat[r]] if q.kind[r] == FREE_REGRASP else []) + [
+                    transit[r],
+                    up[r][::-1],
+                ]
+            cost[r] = costs.segment_cost(pieces)
+            plen[r] = costs.path_len(costs.join_pieces(pieces))
+        q_start = np.where(q.kind[:, None] == FREE_HOME, home, np.nan)
+        q_start[regr] = q_rel[regr]
+        q_start[carry] = q_grasp[carry]
+        q_goal = np.full((n, 7), np.nan)
+        q_goal[free] = q_grasp[free]
+        q_goal[carry] = qp_all[carry]
+        return {
+            "cost": cost,
+            "success": stage == 0,
+            "stage": stage,
+            "path_len": plen,
+            "q_start": q_start,
+            "q_goal": q_goal,
+        }
+
+
+def _fk(lab: SegmentLabeller, qs: np.ndarray) -> np.ndarray:
+    import jax
+
+    if not hasattr(lab, "_fk_fn"):
+        lab._fk_fn = jax.jit(jax.vmap(lambda x: ik_jax.tcp_transform(lab.arm, x)))
+    b = _bucket(len(qs))
+    qp = np.concatenate([qs, np.tile(robot.HOME_Q, (b - len(qs), 1))])
+    return np.asarray(lab._fk_fn(qp))[: len(qs)].astype(np.float64)
+
+
+def _groups(states: list) -> list[tuple[tuple, np.ndarray]]:
+    """Rows grouped by checker state key, in order of first appearance."""
+    order: dict = {}
+    for k, s in enumerate(states):
+        order.setdefault(s, []).append(k)
+    return [(k, np.asarray(v, int)) for k, v in order.items()]
