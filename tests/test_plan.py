@@ -8,6 +8,7 @@ the same builder.
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 
@@ -21,12 +22,20 @@ from mjx_reorient.errors import InvalidPlan
 from mjx_reorient.geometry import matrix_to_quat, pose_to_matrix
 from mjx_reorient.motion.check import CheckConfig, check_plan
 from mjx_reorient.motion.costs import path_cost, plan_metric, resample_path
-from mjx_reorient.motion.plan import Plan, Step, load_plan, plan_paths, save_plan
+from mjx_reorient.motion.plan import (
+    Plan,
+    Step,
+    load_plan,
+    load_plan_scene,
+    plan_paths,
+    save_plan,
+    scene_mismatch,
+)
 from mjx_reorient.world import robot
 from mjx_reorient.world.objects import load_library_object
 from mjx_reorient.world.placements import stable_placements
 from mjx_reorient.world.problem import Clutter, Problem, save_problem
-from mjx_reorient.world.scene import Scene
+from mjx_reorient.world.scene import Scene, write_scene_xml
 
 # ---------------------------------------------------------------------------------------------
 # Test-only plan builder
@@ -487,6 +496,28 @@ def test_save_load_roundtrip(plan, problem, tmp_path):
     # The scene file loads in MuJoCo on its own.
     model = mujoco.MjModel.from_xml_path(str(scene_file))
     assert model.nu == 8
+
+
+def test_plan_scene_file_is_read(plan, problem, tmp_path):
+    path = save_plan(plan, tmp_path / "p.json", problem)
+    loaded, prob, scene = load_plan_scene(path)
+    model = mujoco.MjModel.from_xml_path(str(plan_paths(path)[2]))
+    assert scene_mismatch(model, scene.model) is None
+    assert check_plan(loaded, prob, scene=scene).ok
+    # the scene of the same problem with the object 1 cm further along x
+    moved = problem.start_pose.copy()
+    moved[0] += 0.01
+    write_scene_xml(dataclasses.replace(problem, start_pose=moved), plan_paths(path)[2])
+    with pytest.raises(InvalidPlan, match="does not match problem file .*body 'object'"):
+        load_plan(path)
+    plan_paths(path)[2].unlink()
+    with pytest.raises(InvalidPlan, match="scene file .* not found"):
+        load_plan(path)
+    data = json.loads(path.read_text())
+    data.pop("scene")
+    path.write_text(json.dumps(data))
+    with pytest.raises(InvalidPlan, match='"scene" must name the scene MJCF'):
+        load_plan(path)
 
 
 def _write(tmp_path, data, problem=None) -> str:

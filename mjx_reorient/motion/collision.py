@@ -51,7 +51,7 @@ from mjx_reorient.motion.contacts import (
     OBJECT,
     ContactPolicy,
     ContactState,
-    contact_bits,
+    geom_bits,
     role_table,
 )
 from mjx_reorient.world import robot
@@ -362,8 +362,7 @@ class CollisionChecker:
         out = {}
         for holding in (False, True):
             state = ContactState.HOLDING if holding else ContactState.FREE
-            ct, ca = contact_bits(role_table(state))
-            g_ct, g_ca = ct[self.roles].copy(), ca[self.roles].copy()
+            g_ct, g_ca = geom_bits(self.roles, state)
             off = self.object_geoms if holding else self.held_geoms
             g_ct[off] = 0
             g_ca[off] = 0

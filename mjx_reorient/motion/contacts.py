@@ -58,6 +58,7 @@ __all__ = [
     "role_table",
     "rule_of_roles",
     "contact_bits",
+    "geom_bits",
 ]
 
 DEFAULT_TABLE_TOLERANCE = 0.003
@@ -170,6 +171,22 @@ def contact_bits(table: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
                 ca[b] |= 1 << bit
                 bit += 1
     return ct.astype(np.int32), ca.astype(np.int32)
+
+
+def geom_bits(roles, state: ContactState) -> tuple[np.ndarray, np.ndarray]:
+    """contype / conaffinity per geom of a model whose geoms have ``roles`` (N,), for ``state``.
+
+    For any MuJoCo model built from the scene's parts (the planner's checker with its held copy,
+    a hand-and-obstacles model of the grasp filter): give each geom its role and write these bits,
+    and MuJoCo's broadphase tests exactly the pairs the policy counts in ``state`` (model excludes
+    and weld filtering aside). Geoms of role ``NONE`` get 0 / 0.
+
+    Returns:
+        ``(contype, conaffinity)``, each (N,) int32.
+    """
+    ct, ca = contact_bits(role_table(state))
+    r = np.asarray(roles, dtype=np.int64)
+    return ct[r].copy(), ca[r].copy()
 
 
 @dataclass(frozen=True)
