@@ -9,7 +9,7 @@ OUT ?= out/demo
 export MUJOCO_GL ?= osmesa
 export PYOPENGL_PLATFORM ?= osmesa
 
-.PHONY: install demo test test-slow format check clean system-deps
+.PHONY: install demo test test-slow format check clean system-deps train sweep
 
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -29,6 +29,25 @@ system-deps:
 
 demo: install
 	$(VENV)/bin/mjx-reorient demo --seed $(SEED) --out $(OUT)
+
+# Training (issue 11): stages I-III on the small preset into runs/$(RUN), exported to runs/$(RUN)/model.
+# LABELS: the solver-domain labels when present, else a small random-pose set made on demand (~1-2 min).
+LABELS ?= $(if $(wildcard out/labels_solver/train.npz),out/labels_solver,out/labels_random)
+UNSEEN ?= $(if $(wildcard out/labels_solver_unseen/test.npz),out/labels_solver_unseen,)
+RUN ?= small-$(shell date -u +%Y%m%d-%H%M%S)
+STAGES ?= 1 2 3
+TRAIN_ARGS ?=
+
+out/labels_random/train.npz: | $(STAMP)
+	$(VENV)/bin/mjx-reorient labels --queries random --n 2000 --n-test 500 --backend cpu --out out/labels_random --no-progress
+
+train: install $(LABELS)/train.npz
+	$(VENV)/bin/mjx-reorient train --preset small --labels-dir $(LABELS) $(if $(UNSEEN),--unseen-dir $(UNSEEN)) --name $(RUN) --stages $(STAGES) $(TRAIN_ARGS)
+
+# PCE sweep: widths x losses groups, learning rates x seeds vmapped; table in runs/sweep-*/results.md
+SWEEP_ARGS ?= --hidden "100,10;256,64;256,256" --lr 1e-3,3e-3,1e-2 --seeds 0,1 --epochs 150 --loss mse,l1
+sweep: install $(LABELS)/train.npz
+	$(VENV)/bin/mjx-reorient sweep --labels-dir $(LABELS) $(if $(UNSEEN),--unseen-dir $(UNSEEN)) --out runs/sweep-$(shell date -u +%Y%m%d-%H%M%S) $(SWEEP_ARGS)
 
 test: install
 	$(PY) -m pytest -q
