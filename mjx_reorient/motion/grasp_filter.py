@@ -264,24 +264,29 @@ class PoseFilter:
         mask[rows] = True
         return mask, quality
 
-    def reachable(self, pose: np.ndarray, rows: np.ndarray) -> np.ndarray:
+    def reachable(self, pose: np.ndarray, rows: np.ndarray, restarts: bool = True) -> np.ndarray:
         """Collision-free IK of grasps ``rows`` with the object resting at ``pose``: (R,) bool.
 
-        Seeded from the problem's ``robot_q``; memoised per (pose, grasp)."""
+        Started from the problem's ``robot_q``, then (``restarts``) from the IK config's random
+        seeds; memoised per (pose, grasp)."""
         p = check_pose(pose, "pose")
         rows = np.asarray(rows, dtype=int).reshape(-1)
-        key = p.tobytes()
-        known = self._ik_cache.setdefault(key, {})
-        todo = np.array([r for r in rows if int(r) not in known], dtype=int)
+        known = self._ik_cache.setdefault(p.tobytes(), {})
+        # known[row]: True (reachable), False (not with restarts), None (not from robot_q alone)
+        todo = np.array(
+            [r for r in rows if int(r) not in known or (restarts and known[int(r)] is None)],
+            dtype=int,
+        )
         if todo.size:
             checker = self.checker
             checker.release(object_pose=p, finger_opening=robot.MAX_OPENING)
             q0 = self.problem.robot_q if self.problem.robot_q is not None else robot.HOME_Q
             targets = pose_to_matrix(p) @ self.grasps.tcp[todo]
-            res = solve_ik_batch(checker.scene, targets, q0, self.ik_config, checker.is_valid)
+            cfg = self.ik_config if restarts else dataclasses.replace(self.ik_config, n_seeds=0)
+            res = solve_ik_batch(checker.scene, targets, q0, cfg, checker.is_valid)
             for r, out in zip(todo, res, strict=True):
-                known[int(r)] = bool(out.success)
-        return np.array([known[int(r)] for r in rows], dtype=bool)
+                known[int(r)] = True if out.success else (False if restarts else None)
+        return np.array([bool(known[int(r)]) for r in rows], dtype=bool)
 
     def select(
         self,
@@ -298,7 +303,6 @@ class PoseFilter:
 
         ``reach_fn(pose, rows) -> (R,) bool`` replaces :meth:`reachable` (e.g. a solver's own
         IK, so that the test and the plan agree)."""
-        reach = reach_fn or self.reachable
         cfg = self.config
         idx = np.flatnonzero(mask)
         idx = idx[np.argsort(-quality[idx], kind="stable")]
@@ -326,15 +330,29 @@ class PoseFilter:
                     batch.append(i)
             if not batch:
                 continue
-            ok = np.ones(len(batch), dtype=bool)
-            if ik:
+            if not ik:
+                chosen.extend(i for i in batch if len(chosen) < k and not suppressed(i))
+                continue
+            # Own IK: first from robot_q alone (cheap, usually enough), then with restarts for
+            # the rest of the chunk only if more grasps are still needed.
+            phases = (False, True) if reach_fn is None else (True,)
+            left = list(batch)
+            for restarts in phases:
+                if len(chosen) >= k or not left:
+                    break
+                ok = np.ones(len(left), dtype=bool)
                 for q in (pose, *poses):
-                    rows = np.asarray(batch)[ok]
+                    rows = np.asarray(left)[ok]
                     if rows.size:
-                        ok[ok] = reach(q, rows)
-            for i, good in zip(batch, ok, strict=True):
-                if good and len(chosen) < k and not suppressed(i):
-                    chosen.append(i)
+                        ok[ok] = (
+                            self.reachable(q, rows, restarts)
+                            if reach_fn is None
+                            else reach_fn(q, rows)
+                        )
+                for i, good in zip(left, ok, strict=True):
+                    if good and len(chosen) < k and not suppressed(i):
+                        chosen.append(i)
+                left = [i for i, good in zip(left, ok, strict=True) if not good]
         return np.asarray(chosen, dtype=int)
 
     def grasps_at(self, pose: np.ndarray, ik: bool = True, max_grasps: int | None = None):
