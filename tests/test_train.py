@@ -119,3 +119,21 @@ def test_presets_and_config_round_trip():
         TrainConfig(stages=(4,))
     with pytest.raises(InvalidConfig):
         TrainConfig.from_dict({"nonsense": 1})
+
+
+def test_logger_widens_for_new_metrics_and_resume_drops_rows(tmp_path):
+    from mjx_reorient.learn.run import StageLogger
+
+    lg = StageLogger(tmp_path / "s", tensorboard=False)
+    lg.log(1, reward=1.0)
+    lg.log(2, reward=2.0, greedy=0.5)
+    lg.log(3, reward=3.0)
+    lg.close()
+    rows = read_metrics(tmp_path / "s" / "metrics.csv")
+    assert [r["step"] for r in rows] == [1, 2, 3]
+    assert np.isnan(rows[0]["greedy"]) and rows[1]["greedy"] == 0.5
+    lg = StageLogger(tmp_path / "s", resume_step=2, tensorboard=False)
+    assert lg.wall() >= rows[1]["wall_s"]
+    lg.log(3, reward=4.0)
+    rows = read_metrics(tmp_path / "s" / "metrics.csv")
+    assert [(r["step"], r["reward"]) for r in rows] == [(1, 1.0), (2, 2.0), (3, 4.0)]

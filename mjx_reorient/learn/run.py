@@ -60,8 +60,8 @@ def read_metrics(path: str | Path) -> list[dict[str, float]]:
 class StageLogger:
     """Scalar metrics of one stage to ``metrics.csv`` and TensorBoard.
 
-    Columns are fixed by the first row (``step``, ``wall_s``, then its metric names in order);
-    later rows may leave some out (empty cells) but may not add new ones.
+    Columns: ``step``, ``wall_s``, then the metric names in the order they first appear; a row
+    may leave metrics out (empty cells), and a new metric widens the file (earlier rows empty).
 
     Args:
         log_dir: ``logs/<stage>`` of the run.
@@ -104,9 +104,15 @@ class StageLogger:
             self._fields = list(row.keys())
             with self.csv_path.open("w", newline="") as f:
                 csv.DictWriter(f, self._fields).writeheader()
-        extra = set(row) - set(self._fields)
-        if extra:
-            raise ValueError(f"metrics {sorted(extra)} not in the first row's {self._fields}")
+        extra = [k for k in row if k not in self._fields]
+        if extra:  # a metric logged for the first time: rewrite the file with the wider header
+            old = read_metrics(self.csv_path)
+            self._fields += extra
+            with self.csv_path.open("w", newline="") as f:
+                w = csv.DictWriter(f, self._fields)
+                w.writeheader()
+                for r in old:
+                    w.writerow({k: _fmt(r.get(k)) for k in self._fields})
         with self.csv_path.open("a", newline="") as f:
             csv.DictWriter(f, self._fields).writerow({k: _fmt(row.get(k)) for k in self._fields})
         if self._tb is not None:
