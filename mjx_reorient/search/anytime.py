@@ -59,7 +59,8 @@ class Search:
 
     def __init__(self, problem: Problem, config: SolverConfig, model, name: str, on_improvement):
         self.t0 = time.perf_counter()
-        self.deadline = self.t0 + config.budget
+        # New work starts only until 95% of the budget; the rest absorbs the segment in flight.
+        self.deadline = self.t0 + 0.95 * config.budget
         self.problem, self.config, self.name = problem, config, name
         self.on_improvement = on_improvement
         self.model = get_model(model)
@@ -93,12 +94,17 @@ class Search:
         self.reasons: dict[str, int] = {}
         self.out_of_time = False
         self.interrupted = False
+        self._masked: set = set()
 
     # --------------------------------------------------------------- grasps
 
     def mask(self, k) -> np.ndarray:
         """(G,) usable grasps at candidate row ``k`` (or ``"start"``)."""
         key = "start" if k == "start" else int(k)
+        if key not in self._masked:
+            if time.perf_counter() > self.deadline:
+                raise OutOfTime
+            self._masked.add(key)
         return self.table.mask(key, self.book.pose(k))
 
     def single_chains(self, k: int) -> list:

@@ -130,6 +130,7 @@ class ChainBook:
         self._chain_segs: list[list[int]] = []
         self._segs_arr = np.zeros((0, 0), int)
         self.n_pce_calls = 0
+        self._seg_times: list[float] = []
         self.pce_time = 0.0
 
     # ----------------------------------------------------------------- poses
@@ -256,7 +257,10 @@ class ChainBook:
     def _cap_time(self, deadline: float) -> None:
         """Give the next OMPL call at most the remaining time (split over its repair attempts)."""
         remaining = deadline - time.perf_counter()
-        if remaining <= 0:
+        # A segment's IK and straight moves are not bounded by the OMPL limit: do not start one
+        # that would likely end well past the deadline (half the median segment so far).
+        typical = 0.5 * float(np.median(self._seg_times)) if self._seg_times else 0.0
+        if remaining <= typical:
             raise OutOfTime
         base = self._base_planner
         tries = 1 + base.max_repairs
@@ -309,6 +313,8 @@ class ChainBook:
                     self.pose(k_to),
                     final_retreat=k_to == self.goal_k,
                 )
+            if np.isnan(self.real[rows[i]]):
+                self._seg_times.append(seg.plan_time)
             self.real[rows[i]] = seg.cost if seg.success else np.inf
             segs.append(seg)
             if not seg.success:

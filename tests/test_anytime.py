@@ -1,0 +1,188 @@
+"""The anytime prioritized solver: budget, trace, atomic plan file, Ctrl-C, model errors."""
+
+from __future__ import annotations
+
+import _thread
+import json
+import threading
+import time
+
+import numpy as np
+import pytest
+from solver_model import write_test_model
+
+from mjx_reorient.cli.main import main
+from mjx_reorient.errors import InvalidModel
+from mjx_reorient.learn.infer import load_model
+from mjx_reorient.motion.check import check_plan
+from mjx_reorient.motion.plan import Plan, load_plan
+from mjx_reorient.search.anytime import solve_anytime
+from mjx_reorient.search.batch import PlanWriter
+from mjx_reorient.search.chains import ChainBook, PriorityConfig
+from mjx_reorient.search.model import get_model
+from mjx_reorient.search.solvers import SolverConfig, solve
+from mjx_reorient.world.problem import sample_problem, save_problem
+
+SEED = 8  # a library problem (pill_00, 5 clutter items) with a direct solution
+
+
+@pytest.fixture(scope="module")
+def model_dir(tmp_path_factory):
+    return write_test_model(tmp_path_factory.mktemp("model"))
+
+
+@pytest.fixture(scope="module")
+def model(model_dir):
+    return load_model(model_dir)
+
+
+@pytest.fixture(scope="module")
+def problem():
+    return sample_problem(SEED)
+
+
+@pytest.fixture(scope="module")
+def solved(problem, model):
+    """One anytime run with every improvement kept (budget 6 s)."""
+    seen = []
+    t = time.perf_counter()
+    plan = solve(problem, "anytime", SolverConfig(budget=6.0), model, on_improvement=seen.append)
+    return plan, seen, time.perf_counter() - t
+
+
+def test_budget_respected_and_trace_monotone(solved):
+    plan, seen, wall = solved
+    assert plan.status == "solved", plan.reason
+    assert wall <= 1.10 * 6.0 and plan.time_s <= 1.10 * 6.0
+    tr = plan.anytime
+    assert len(tr) == len(seen) >= 1
+    assert np.all(np.diff(tr[:, 0]) >= 0) and np.all(np.diff(tr[:, 1]) < 0)
+    assert plan.cost == pytest.approx(tr[-1, 1])
+    assert plan.first_solution_s == pytest.approx(tr[0, 0])
+    assert [p.cost for p in seen] == pytest.approx(list(tr[:, 1]))
+
+
+def test_plan_passes_check(solved, problem):
+    plan, _, _ = solved
+    report = check_plan(plan, problem)
+    assert report.ok, report.errors
+
+
+def test_short_budget_is_respected(problem, model):
+    for budget in (1.0, 2.0):  # above the set-up (scene, grasps), which is not interrupted
+        t = time.perf_counter()
+        plan = solve_anytime(problem, SolverConfig(budget=budget), model)
+        assert time.perf_counter() - t <= 1.10 * budget, budget
+        assert plan.status in ("solved", "no_solution")
+
+
+def test_keyboard_interrupt_returns_best_so_far(problem, model):
+    def interrupt(plan):
+        _thread.interrupt_main()  # Ctrl-C, delivered in the middle of the search
+
+    plan = solve_anytime(problem, SolverConfig(budget=30.0), model, on_improvement=interrupt)
+    assert plan.status == "solved"
+    assert plan.stats["interrupted"] is True
+    assert len(plan.anytime) == 1 and plan.time_s < 30.0
+
+
+def test_plan_file_replaced_atomically(tmp_path, problem):
+    """A reader polling the file while improvements are written only ever sees whole plans."""
+    out = tmp_path / "plan.json"
+    writer = PlanWriter(out, problem)
+    base = Plan(status="no_solution", start_pose=problem.start_pose, goal_pose=problem.goal_pose)
+    big = {"padding": list(range(20000))}  # files of ~100 kB, so a torn write would show
+    stop = threading.Event()
+    reads, bad = [], []
+
+    def reader():
+        while not stop.is_set():
+            if out.exists():
+                try:
+                    Plan.from_dict(json.loads(out.read_text()))
+                    reads.append(1)
+                except Exception as e:  # a partial or invalid file
+                    bad.append(repr(e))
+
+    th = threading.Thread(target=reader)
+    th.start()
+    try:
+        for i in range(60):
+            plan = Plan(
+                status="no_solution",
+                reason=f"improvement {i}",
+                start_pose=base.start_pose,
+                goal_pose=base.goal_pose,
+                stats=big,
+            )
+            writer(plan)
+    finally:
+        stop.set()
+        th.join()
+    assert not bad and reads
+    assert writer.n_writes == 60
+    names = {p.name for p in tmp_path.iterdir()}
+    assert {"plan.json", "plan.problem.json", "plan.scene.xml"} <= names
+    assert not [n for n in names if n.endswith(".tmp")]  # no temporary file left behind
+    loaded, _ = load_plan(out)
+    assert loaded.reason == "improvement 59"
+
+
+def test_cli_writes_first_plan_and_checks(tmp_path, problem, model_dir, capsys):
+    pf = save_problem(problem, tmp_path / "p.json")
+    out = tmp_path / "out" / "plan.json"
+    rc = main(
+        ["solve", str(pf), "--solver", "anytime", "--model", str(model_dir), "--budget", "3"]
+        + ["--out", str(out)]
+    )
+    assert rc == 0, capsys.readouterr()
+    plan, prob = load_plan(out)
+    assert plan.solver == "anytime" and plan.status == "solved"
+    assert main(["check", str(out)]) == 0
+
+
+def test_missing_or_broken_model_is_one_line(tmp_path, problem, model_dir, capsys):
+    with pytest.raises(InvalidModel):
+        get_model(tmp_path / "none")
+    pf = save_problem(problem, tmp_path / "p.json")
+    args = ["solve", str(pf), "--solver", "anytime", "--out", str(tmp_path / "o.json")]
+    assert main(args + ["--model", str(tmp_path / "none")]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.count("\n") == 0 and "model" in err
+    broken = tmp_path / "broken"
+    broken.mkdir()
+    (broken / "model.json").write_text((model_dir / "model.json").read_text()[:50])
+    assert main(args + ["--model", str(broken)]) == 2
+    assert capsys.readouterr().err.strip().count("\n") == 0
+
+
+def test_chain_keys_match_the_sequencer(problem, model):
+    """Single-step chains use Sequencer.sequence's segment keys (one cache with ES)."""
+    from mjx_reorient.motion.sequence import Sequencer
+    from mjx_reorient.search.solvers import GraspTable
+
+    sq = Sequencer(problem)
+    book = ChainBook(sq, GraspTable(sq, 0.07), np.repeat(problem.goal_pose[None], 4, 0), model)
+    g = book.goal_k
+    assert book.segment_keys((), (3,)) == [("pick", 3), ("place0", 3, g)]
+    assert book.segment_keys((1,), (3, 5)) == [
+        ("pick", 3),
+        ("place0", 3, 1),
+        ("pick-i", 3, 1, 5),
+        ("place-i", 1, 5),
+    ]
+    keys = book.segment_keys((1, 2), (3, 5, 7))
+    assert keys[-1] == ("place-i", 2, 7) and len(keys) == 6
+    book.add([((1, 2), (3, 5, 7)), ((1,), (3, 5)), ((), (3,))])
+    assert len(book.pred) == 8  # 6, + the single step's last place, + the direct place
+    est, ok = book.estimates()
+    assert est.shape == (3,) and ok.all()
+
+
+def test_priority_config_validates():
+    from mjx_reorient.errors import InvalidConfig
+
+    with pytest.raises(InvalidConfig):
+        PriorityConfig(max_depth=5)
+    with pytest.raises(InvalidConfig):
+        PriorityConfig(grasps_per_pose=0)
