@@ -170,6 +170,12 @@ def train(
 
             t = time.perf_counter()
             data = load_pce_data(cfg.labels_dir, "train")
+            for d in (cfg.labels_dir, cfg.unseen_dir):  # fail before training, not after
+                if d and (dim := load_pce_data(d, "test").x.shape[1]) != data.x.shape[1]:
+                    raise InvalidConfig(
+                        f"{d}: test inputs are {dim}-D, the training labels "
+                        f"{cfg.labels_dir} {data.x.shape[1]}-D (made by another encoding or version)"
+                    )
             res = train_pce(cfg.pce, data, cfg.seed, run)
             pce = res.pce
             run.checkpointer.save(MODEL_PCE, 1, pce.to_tree(), pce.network(), {"stage": 1})
