@@ -125,7 +125,7 @@ def build_entry(
     m: int = 5,
     n: int = 6,
     max_grasps: int = 6,
-    cloud: CloudConfig = CloudConfig(),
+    cloud: CloudConfig | None = None,
     n_groups: tuple = (128, 64),
     k_neighbors: int = 16,
 ) -> Entry:
@@ -135,7 +135,7 @@ def build_entry(
         candidate_poses(prob.obj, prob.start_pose, prob.goal_pose, prob.table.height, m, n, seed),
         m * n + 1,
     )
-    pc_ = problem_clouds(prob, cands, cloud, seed)
+    pc_ = problem_clouds(prob, cands, cloud or CloudConfig(), seed)
     clouds = np.concatenate([pc_.init[None], pc_.candidates])
     cfg = grasp_config()
     gs = grasplib.AntipodalGraspPlanner(cfg).object_grasps(prob.obj)

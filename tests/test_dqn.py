@@ -1,0 +1,123 @@
+"""Stage II machinery: a tiny DQN on a toy candidate set with synthetic rewards."""
+
+from __future__ import annotations
+
+from types import SimpleNamespace
+
+import jax
+import numpy as np
+import pytest
+
+from mjx_reorient.learn.config import DQNConfig, RPPConfig, TrainConfig
+from mjx_reorient.learn.features import fps_order, group_indices
+
+TINY = RPPConfig(
+    n_points=48,
+    k_neighbors=4,
+    n_groups=(16, 8),
+    embed_dim=16,
+    heads=1,
+    n_attention=2,
+    fuse_dim=16,
+    mlp_hidden=16,
+)
+
+
+def toy_pool(n_problems=6, k=4, seed=0):
+    """Each problem: k candidates + goal; one candidate (random per problem) has its object
+    raised 0.3 m, and only that one pays reward 1."""
+    rng = np.random.default_rng(seed)
+    entries, rewards = [], []
+    for _ in range(n_problems):
+        good = int(rng.integers(k))
+        clouds = np.zeros((k + 2, TINY.n_points, 4), np.float32)
+        clouds[..., :3] = rng.uniform(-0.2, 0.2, size=clouds[..., :3].shape)
+        clouds[:, :24, 3] = 1.0
+        clouds[1 + good, :24, 2] += 0.3
+        clouds = fps_order(clouds, TINY.n_groups[0])
+        r = np.zeros(k + 1, np.float32)
+        r[good] = 1.0
+        entries.append(
+            SimpleNamespace(
+                clouds=clouds,
+                groups=group_indices(clouds, TINY.n_groups, TINY.k_neighbors),
+                valid=np.ones(k + 1, bool),
+            )
+        )
+        rewards.append(r)
+    return entries, np.stack(rewards)
+
+
+class _Run:
+    """A RunContext stand-in without files: no checkpoints, logs to a list."""
+
+    def __init__(self):
+        self.rows = []
+        self.checkpointer = SimpleNamespace(latest_step=lambda s: None, save=lambda *a, **k: None)
+
+    def logger(self, stage, resume_step=0):
+        return SimpleNamespace(
+            log=lambda step, **m: self.rows.append((step, m)), close=lambda: None
+        )
+
+    def progress(self, stage, total, initial=0):
+        return range(initial, total)
+
+    def check_stop(self, n):
+        pass
+
+    def plot(self, stage):
+        pass
+
+
+def test_tiny_dqn_prefers_best_candidate():
+    from mjx_reorient.learn import dqn
+
+    entries, rewards = toy_pool()
+    cfg = TrainConfig(
+        rpp=TINY,
+        dqn=DQNConfig(
+            episodes=150,
+            eps_decay_episodes=100,
+            lr=3e-3,
+            weight_decay=1e-4,
+            batch=16,
+            warmup=16,
+            updates_per_episode=2,
+            log_every=30,
+            ckpt_every=1000,
+            replay_size=500,
+        ),
+    )
+    run = _Run()
+    params = dqn.train_rpp(cfg, None, run, pool=entries, rewards=rewards)
+    learner = dqn.Learner(TINY, 1e-3, 0.0, (0.9, 0.99), 1.0, 0.9, 1.0, 8, jax.random.key(0), params)
+    arrays = dqn.PoolArrays.of(entries)
+    picks = [learner.act(arrays, e, jax.random.key(1), 0.0)[0] for e in range(len(entries))]
+    assert np.mean(rewards[np.arange(len(entries)), picks]) >= 5 / 6
+    assert run.rows[-1][1]["greedy_best"] >= 5 / 6
+
+
+def test_learner_traces_once():
+    """act and update compile once each, whatever problem, action or step."""
+    from mjx_reorient.learn import dqn
+
+    entries, rewards = toy_pool(n_problems=3)
+    learner = dqn.Learner(TINY, 1e-3, 0.0, (0.9, 0.99), 1.0, 0.9, 1.0, 8, jax.random.key(0))
+    arrays = dqn.PoolArrays.of(entries)
+    rng = np.random.default_rng(0)
+    for i in range(6):
+        a, q = learner.act(arrays, i % 3, jax.random.key(i), 0.5)
+        assert q.shape == (5,) and np.all(np.isfinite(q))
+        learner.store(i % 3, a, float(rewards[i % 3, a]))
+        loss, _ = learner.train_step(arrays, 4, rng, target_every=2)
+        assert np.isfinite(loss)
+    assert learner.n_traces == 2
+
+
+def test_epsilon_schedule():
+    from mjx_reorient.learn.dqn import epsilon
+
+    assert epsilon(0, 0.5, 0.1, 100) == pytest.approx(0.5)
+    assert epsilon(50, 0.5, 0.1, 100) == pytest.approx(0.3)
+    assert epsilon(1000, 0.5, 0.1, 100) == pytest.approx(0.1)
