@@ -204,3 +204,12 @@ def test_held_object_rules_agree_at_a_clutter_box(scene):
     rules = {v.rule for v in replay.violations_at(q, 0.0, scene.problem.start_pose, t_tcp_obj)}
     assert "object-clutter" in rules
     checker.release()
+
+
+def test_one_policy_per_scene(scene):
+    """The checker, the plan checker and the scene's shared policy are one object."""
+    p = ContactPolicy.of(scene)
+    assert ContactPolicy.of(scene) is p
+    assert CollisionChecker(scene).policy is p
+    assert PlanChecker(scene.problem, scene=scene).policy is p
+    assert ContactPolicy.of(scene, table_tolerance=0.001) is not p

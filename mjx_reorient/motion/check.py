@@ -121,7 +121,7 @@ class PlanChecker:
         self.data = mujoco.MjData(m)
         self.data.qpos[:] = self.scene.data.qpos
         self.tcp = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SITE, robot.TCP_SITE)
-        self.policy = ContactPolicy(self.scene, table_tolerance=config.table_touch_depth)
+        self.policy = ContactPolicy.of(self.scene, config.table_touch_depth)
         self.left_pads, self.right_pads = self.policy.pads
         self.table_h = problem.table.height
         self.support = problem.obj.support

@@ -253,7 +253,9 @@ class CollisionChecker:
         is_held = np.zeros(m.ngeom, dtype=bool)
         is_held[self.held_geoms] = True
         self._is_held = is_held
-        self.policy = policy if policy is not None else ContactPolicy(scene, self.table_tolerance)
+        self.policy = (
+            policy if policy is not None else ContactPolicy.of(scene, self.table_tolerance)
+        )
         self.roles = self._map_roles(scene, self.policy)
         self._bits = self._state_bits()
         self.env_geoms = np.flatnonzero(

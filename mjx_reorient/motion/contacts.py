@@ -34,6 +34,7 @@ from __future__ import annotations
 
 import enum
 import math
+import weakref
 from dataclasses import dataclass
 
 import mujoco
@@ -238,6 +239,15 @@ class ContactPolicy:
         self.self_pairs = _self_pairs(m, self.roles)
         self._masks = {s: self._pair_mask(s) for s in ContactState}
 
+    @classmethod
+    def of(cls, scene, table_tolerance: float = DEFAULT_TABLE_TOLERANCE) -> ContactPolicy:
+        """The scene's policy, built on first use and shared by every consumer of that scene."""
+        per_scene = _POLICIES.setdefault(scene, {})
+        key = float(table_tolerance)
+        if key not in per_scene:
+            per_scene[key] = cls(scene, table_tolerance)
+        return per_scene[key]
+
     @staticmethod
     def roles_of_scene(scene) -> np.ndarray:
         """(ngeom,) role ids of ``scene.model``'s geoms, from the ids the scene resolved."""
@@ -353,6 +363,9 @@ class ContactPolicy:
         if role == OBJECT:
             return "the object"
         return f"'{self.names[g]}'" if self.names[g] else f"geom {g}"
+
+
+_POLICIES: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
 
 
 def _self_pairs(m: mujoco.MjModel, roles: np.ndarray) -> np.ndarray:

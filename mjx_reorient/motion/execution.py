@@ -326,7 +326,7 @@ class _Runner:
                 if config.elliptic_cone
                 else mujoco.mjtCone.mjCONE_PYRAMIDAL
             )
-        self.policy = ContactPolicy(self.scene, table_tolerance=config.table_tolerance)
+        self.policy = ContactPolicy.of(self.scene, config.table_tolerance)
         self.pad_sets = [np.asarray(p, dtype=int) for p in self.policy.pads]
         pads = [int(g) for p in self.policy.pads for g in p]
         if config.pad_priority:
