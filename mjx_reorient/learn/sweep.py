@@ -16,6 +16,7 @@ sorted by unseen, else test, success rate) and returns the markdown.
 from __future__ import annotations
 
 import csv
+import sys
 import time
 from dataclasses import dataclass, replace
 from pathlib import Path
@@ -143,7 +144,13 @@ def run_sweep(
     seeds = np.array([p[1] for p in pairs], np.int64)
     rows = []
     grid = [(h, e, lo) for h in spec.hidden for e in spec.epochs for lo in spec.loss]
-    for hidden, epochs, loss in grid:
+    for gi, (hidden, epochs, loss) in enumerate(grid):
+        print(
+            f"sweep group {gi + 1}/{len(grid)}: hidden {hidden}, {epochs} epochs, loss {loss}, "
+            f"{len(pairs)} members vmapped",
+            file=sys.stderr,
+            flush=True,
+        )
         cfg = replace(
             base,
             hidden=tuple(hidden),
