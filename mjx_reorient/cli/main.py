@@ -7,15 +7,13 @@ Every :class:`~mjx_reorient.errors.ReorientError` becomes one line on stderr and
 from __future__ import annotations
 
 import argparse
-import ctypes.util
 import json
 import os
 import sys
 import time
 from pathlib import Path
 
-import mjx_reorient.xla_flags  # noqa: E402,F401  (before anything imports jax)
-from mjx_reorient.errors import ReorientError  # noqa: E402
+from mjx_reorient.errors import ReorientError
 
 __all__ = ["main"]
 
@@ -227,10 +225,17 @@ _NO_RENDERING = frozenset(
 PyOpenGL (about 0.2-0.5 s of start-up)."""
 
 
+_NO_JAX = frozenset(("solve", "solve-batch", "check", "scene", "sample-problem", "candidates"))
+"""Commands that never import JAX: they skip the XLA flag set-up (its version lookup costs
+about 0.05-0.1 s)."""
+
+
 def _setup_rendering() -> None:
     """Offscreen rendering (the demo's PNG, videos) through OSMesa where it is installed. Where it
     is not (a GPU machine), MUJOCO_GL=osmesa would make `import mujoco` itself fail, so leave it
     unset there. Must run before mujoco is imported."""
+    import ctypes.util
+
     if "MUJOCO_GL" not in os.environ and ctypes.util.find_library("OSMesa"):
         os.environ["MUJOCO_GL"] = "osmesa"
     if "MUJOCO_GL" in os.environ:
@@ -242,6 +247,8 @@ def main(argv: list[str] | None = None) -> int:
     command = _command(argv)
     if command not in _NO_RENDERING:
         _setup_rendering()
+    if command not in _NO_JAX:
+        import mjx_reorient.xla_flags  # noqa: F401  (before anything imports jax)
     parser = build_parser(command)
     args = parser.parse_args(argv)
     try:
