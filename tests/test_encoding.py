@@ -35,9 +35,20 @@ def test_columns_and_dims():
     x = encoding.encode(a, b, carry, ext, "euler")
     back = Rotation.from_euler("xyz", x[:, 3:6]).as_matrix()
     np.testing.assert_allclose(back, a[:, :3, :3], atol=1e-5)
+    assert np.all((x[:, 3] >= 0) & (x[:, 3] < 2 * np.pi))
     x6 = encoding.encode(a, b, carry, ext, "rot6d")
     np.testing.assert_allclose(x6[:, 3:6], a[:, :3, 0], atol=1e-6)
     np.testing.assert_allclose(x6[:, 6:9], a[:, :3, 1], atol=1e-6)
+
+
+def test_euler_is_continuous_for_the_gripper_down():
+    """Roll ~ pi (tcp z axis down) must not jump between +pi and -pi under tiny rotations."""
+    down = np.tile(np.eye(4), (2, 1, 1))
+    down[:, :3, :3] = (
+        Rotation.from_rotvec([[1e-6, 0, 0], [-1e-6, 0, 0]]) * Rotation.from_euler("x", np.pi)
+    ).as_matrix()
+    x = encoding.encode(down, down, np.zeros(2, bool), np.zeros((2, 3)))
+    assert np.abs(x[0, 3:6] - x[1, 3:6]).max() < 1e-4
 
 
 def test_bad_input():

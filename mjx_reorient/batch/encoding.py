@@ -12,7 +12,8 @@ Columns of ``encode(start_tcp, goal_tcp, carrying, extents, encoding)`` (float32
 encoding       columns                         meaning
 =============  ==============================  ===============================================
 ``"euler"``    0-2, 6-8                        start / goal tcp position x, y, z [m] (world)
-(D = 16)       3-5, 9-11                       start / goal extrinsic xyz roll-pitch-yaw [rad]
+(D = 16)       3-5, 9-11                       start / goal extrinsic xyz roll-pitch-yaw [rad],
+                                               roll in [0, 2 pi) (continuous for gripper-down)
                12                              carrying: 1.0 if the hand holds the object
                13-15                           object extents [m] (see below)
 ``"rot6d"``    0-2, 9-11                       start / goal tcp position x, y, z [m]
@@ -116,6 +117,9 @@ def pose_features(tcp: np.ndarray, encoding: str = "euler") -> np.ndarray:
         with warnings.catch_warnings():  # gimbal lock: scipy's angles are still a valid encoding
             warnings.simplefilter("ignore", UserWarning)
             r = Rotation.from_matrix(rmat).as_euler("xyz") if len(tcp) else np.zeros((0, 3))
+        # Roll in [0, 2 pi): a gripper pointing down has roll ~ pi, which scipy's (-pi, pi]
+        # splits into +-pi; wrapped, the cut lies at roll 0 (gripper up), which no segment uses.
+        r[:, 0] = np.mod(r[:, 0], 2.0 * np.pi)
     else:
         r = rmat[:, :, :2].transpose(0, 2, 1).reshape(-1, 6)
     return np.concatenate([tcp[:, :3, 3], r], axis=1)

@@ -93,7 +93,8 @@ _COMMON = (
 )
 _ARRAYS = {
     "random": _COMMON + ("ik_ok", "hard"),
-    "solver": _COMMON + ("kind", "stage", "final_retreat"),
+    "solver": _COMMON
+    + ("kind", "stage", "final_retreat", "pose_a", "grasp_a", "pose_b", "grasp_b", "width"),
 }
 """npz keys of each query mode (see the module docstring)."""
 
@@ -555,6 +556,11 @@ class _Labeller:
             "kind": q.kind,
             "stage": lab["stage"],
             "final_retreat": q.final_retreat,
+            "pose_a": q.pose_a,
+            "grasp_a": q.grasp_a,
+            "pose_b": q.pose_b,
+            "grasp_b": q.grasp_b,
+            "width": q.width,
         }
 
     def chunk(self, k: int) -> dict:
