@@ -312,7 +312,7 @@ def _small() -> TrainConfig:
             warmup=32,
             n_problems=48,
         ),
-        refine=RefineConfig(episodes=12, ckpt_every=4, pce_finetune_every=4),
+        refine=RefineConfig(episodes=12, ckpt_every=4, pce_finetune_every=4, planner_budget_s=0.5),
         preset="small",
     )
 
