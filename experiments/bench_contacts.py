@@ -7,7 +7,7 @@
 * ``checker``: :class:`CollisionChecker` of this tree against the one of ``--baseline`` (a git
   commit before the policy, loaded from ``git show``), on the same random configurations of
   ``sample_problem(3)``: checks/s (median of ``--repeats``) free and holding, and how many
-  verdicts differ (exact, i.e. real penetration only).
+  verdicts differ (exact, i.e. real penetration only). Repeats are interleaved.
 * ``scenes``: ``solve`` (ES, tiny budget: its start-up; then with ``--budget``) and, for solved
   plans, ``load_plan`` + ``check_plan`` + ``execute_plan`` in one process, counting ``Scene`` constructions and ``MjSpec.compile`` calls and their time,
   once with every stage building its own scene (before) and once passing the loaded scene on.
@@ -77,28 +77,28 @@ def part_checker(args) -> dict:
         t_tcp_obj[2, 3] += 0.005
     t_palm = np.eye(4)
     t_palm[2, 3] = -0.04  # the object pushed 4 cm into the palm
-    out = {}
-    for name, cls in (("before", _old_checker_class(args.baseline)), ("after", CollisionChecker)):
-        ck = cls(scene)
-        row = {}
-        for state, attach in (("free", None), ("holding", t_tcp_obj), ("palm", t_palm)):
+    checkers = {
+        "before": _old_checker_class(args.baseline)(scene),
+        "after": CollisionChecker(scene),
+    }
+    out = {name: {} for name in checkers}
+    for state, attach in (("free", None), ("holding", t_tcp_obj), ("palm", t_palm)):
+        times = {name: [] for name in checkers}
+        for ck in checkers.values():
             if attach is None:
                 ck.release()
             else:
                 ck.set_attached(attach, finger_opening=0.02)
-            times, valid = [], None
-            for _ in range(args.repeats):
+        for _ in range(args.repeats):  # interleaved, so both see the same machine load
+            for name, ck in checkers.items():
                 t0 = time.perf_counter()
-                valid = ck.is_valid_batch(qs)
-                times.append(time.perf_counter() - t0)
-            exact = ck.is_valid_batch(qs, exact=True)
-            row[state] = {
-                "checks_per_s": len(qs) / statistics.median(times),
-                "valid_padded": float(valid.mean()),
-                "valid_exact": exact,
+                ck.is_valid_batch(qs)
+                times[name].append(time.perf_counter() - t0)
+        for name, ck in checkers.items():
+            out[name][state] = {
+                "checks_per_s": len(qs) / statistics.median(times[name]),
+                "valid_exact": ck.is_valid_batch(qs, exact=True),
             }
-        ck.release()
-        out[name] = row
     summary = {"n_configs": len(qs), "baseline": args.baseline, "held_offset_m": t_tcp_obj[2, 3]}
     for state in ("free", "holding", "palm"):
         b, a = out["before"][state], out["after"][state]
@@ -164,6 +164,7 @@ def part_scenes(args) -> dict:
         row["solve_scene_s"], row["solve_compile_s"] = c.t["scene"], c.t["compile"]
         plan = solve(problem, "es", SolverConfig(budget=args.budget, seed=seed))
         row["status"] = plan.status
+        rows.append(row)
         if plan.status != "solved":
             continue  # check and execute of a plan without steps build nothing
         path = save_plan(plan, Path(args.tmp) / f"p{seed}.json", problem)
@@ -183,8 +184,7 @@ def part_scenes(args) -> dict:
                 row[f"{mode}_s"] = time.perf_counter() - t0
             row[f"{mode}_scenes"], row[f"{mode}_compiles"] = c.n["scene"], c.n["compile"]
             row[f"{mode}_scene_s"] = c.t["scene"]
-        rows.append(row)
-    keys = [k for k in rows[0] if k not in ("seed", "status")]
+    keys = list(dict.fromkeys(k for r in rows for k in r if k not in ("seed", "status")))
     med = {
         k: statistics.median(r[k] for r in rows if k in r)
         for k in keys
