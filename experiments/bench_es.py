@@ -21,8 +21,9 @@ import subprocess
 import time
 from pathlib import Path
 
+from mjx_reorient.motion.check import check_plan
 from mjx_reorient.motion.execution import ExecConfig, execute_plan
-from mjx_reorient.motion.plan import check_plan, save_plan
+from mjx_reorient.motion.plan import save_plan
 from mjx_reorient.motion.problems import sample_graspable_problem
 from mjx_reorient.search.solvers import SolverConfig, solve_es
 from mjx_reorient.world.problem import sample_problem
