@@ -9,8 +9,8 @@
   ``sample_problem(3)``: checks/s (median of ``--repeats``) free and holding, and how many
   verdicts differ (exact, i.e. real penetration only). Repeats are interleaved.
 * ``scenes``: ``solve`` (ES, tiny budget: its start-up; then with ``--budget``) and, for solved
-  plans, ``load_plan`` + ``check_plan`` + ``execute_plan`` in one process, counting ``Scene`` constructions and ``MjSpec.compile`` calls and their time,
-  once with every stage building its own scene (before) and once passing the loaded scene on.
+  plans, ``load_plan`` + ``check_plan`` + ``execute_plan`` in one process, counting ``Scene``
+  constructions and ``MjSpec.compile`` calls and their time, once with every stage building its own scene (before) and once passing the loaded scene on.
 * ``physics``: ES plans of ``sample_problem(seed)``, each checked and executed; success under the
   criterion before the policy (object at the goal, no robot-table/clutter contact) and under
   today's (no counted contact of any rule, no drop), with the failed rules.
