@@ -272,61 +272,49 @@ def second(scene):
     return s, CollisionChecker(s)
 
 
-def test_queries_of_two_scenes_in_one_batch_equal_separate_runs(checker, second, queries):
+@pytest.fixture(scope="module")
+def both(checker, second):
+    """One planner over both scenes (checkers[scene_id]); compiled once for these tests."""
+    return bp.BatchedPlanner(bp.mujoco_check_fn([checker, second[1]]), CFG)
+
+
+def test_queries_of_two_scenes_in_one_batch_equal_separate_runs(both, second, queries):
     qs, qg = queries
     _, ck2 = second
     q2s, q2g = _free(ck2, np.random.default_rng(3), 4), _free(ck2, np.random.default_rng(4), 4)
-    both = bp.BatchedPlanner(bp.mujoco_check_fn([checker, ck2]), CFG)
     ids = np.arange(len(qs) + 4)
+    sid = np.r_[np.zeros(len(qs), int), np.ones(4, int)]
     r = both.plan(
-        np.concatenate([qs, q2s]),
-        np.concatenate([qg, q2g]),
-        seed=5,
-        query_ids=ids,
-        scene_id=np.r_[np.zeros(len(qs), int), np.ones(4, int)],
+        np.concatenate([qs, q2s]), np.concatenate([qg, q2g]), seed=5, query_ids=ids, scene_id=sid
     )
-    a = bp.BatchedPlanner(bp.mujoco_check_fn(checker), CFG).plan(
-        qs, qg, seed=5, query_ids=ids[: len(qs)]
-    )
-    b = bp.BatchedPlanner(bp.mujoco_check_fn(ck2), CFG).plan(
-        q2s, q2g, seed=5, query_ids=ids[len(qs) :]
-    )
+    a = both.plan(qs, qg, seed=5, query_ids=ids[: len(qs)], scene_id=sid[: len(qs)])
+    b = both.plan(q2s, q2g, seed=5, query_ids=ids[len(qs) :], scene_id=sid[len(qs) :])
     for k in ("success", "status", "iterations", "cost"):
         assert np.array_equal(getattr(r, k), np.r_[getattr(a, k), getattr(b, k)]), k
-    for i in range(4):
-        if r.success[len(qs) + i]:
-            assert ck2.check_path(r.path(len(qs) + i)) if hasattr(ck2, "check_path") else True
+    for i in range(len(qs), len(qs) + 4):
+        if r.success[i]:
+            assert ck2.is_valid_batch(costs.resample_path(r.path(i), 0.01)).all()
 
 
-def _grasp(checker, q):
-    """A carried box-like object: the scene's object held 12 cm below the tcp."""
-    t = np.eye(4)
-    t[2, 3] = 0.12
-    return t
-
-
-def test_carrying_queries_avoid_collisions_of_the_held_object(scene, checker, queries):
+def test_carrying_queries_avoid_collisions_of_the_held_object(both, checker, queries, result):
+    """The scene's object held 12 cm below the tcp: its collisions count, then it is released."""
     qs, qg = queries
     n = len(qs)
-    att = np.tile(_grasp(checker, qs[0]), (n, 1, 1))
-    carry = np.ones(n, bool)
-    pl = bp.BatchedPlanner(bp.mujoco_check_fn(checker), CFG)
-    r = pl.plan(qs, qg, seed=1, attach_T=att, carrying=carry, finger=0.02)
+    att = np.tile(np.eye(4), (n, 1, 1))
+    att[:, 2, 3] = 0.12
+    r = both.plan(qs, qg, seed=0, attach_T=att, carrying=np.ones(n, bool), finger=0.02)
     checker.set_attached(att[0], 0.04)
     try:
         for i in range(n):
-            held_ok = checker.is_valid(qs[i]) and checker.is_valid(qg[i])
-            if not held_ok:
+            if not (checker.is_valid(qs[i]) and checker.is_valid(qg[i])):
                 assert r.status[i] == bp.Status.ENDPOINT_COLLISION
             if r.success[i]:
-                dense = costs.resample_path(r.path(i), 0.01)
-                assert checker.is_valid_batch(dense).all()
+                assert checker.is_valid_batch(costs.resample_path(r.path(i), 0.01)).all()
     finally:
         checker.release(finger_opening=checker.finger_opening)
     assert checker.holding is False
-    # The same queries with the hand empty are a different problem: some answer differs.
-    empty = pl.plan(qs, qg, seed=1)
-    assert not np.array_equal(empty.status, r.status) or not np.array_equal(empty.cost, r.cost)
+    # With the hand empty (the module's result) it is another problem: some answer differs.
+    assert not np.array_equal(result.status, r.status) or not np.array_equal(result.cost, r.cost)
 
 
 def test_bad_context_raises_invalid_config(planner, queries):

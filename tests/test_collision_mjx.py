@@ -1,5 +1,6 @@
 """Tests of the vectorized collision kernel against MuJoCo C, and of its geometry."""
 
+import dataclasses
 import os
 from importlib.metadata import version as _version
 
@@ -327,6 +328,40 @@ def test_check_config_jits_under_vmap(kernels, checker):
     checker.params = kernels[0]
     np.testing.assert_allclose(np.asarray(sd), checker.distances(Q), atol=1e-6)
     np.testing.assert_array_equal(np.asarray(collides), np.asarray(sd) < 0)
+
+
+def test_stacked_kernel_equals_each_scenes_own_kernel(scenes, kernels):
+    """Many scenes in one call: a stack with a scene index and a carrying flag per row gives the
+    verdicts of each scene's own kernel (hand empty or carrying), through the GPU backend."""
+    from mjx_reorient.batch.backends import QueryContext, kernel_check_fn
+
+    stack = cm.stack_kernels(kernels)
+    assert cm.n_scenes(stack) == 2 and cm.n_scenes(kernels[0]) is None
+    n = 256
+    rng = np.random.default_rng(5)
+    Q = ag.sample_configs(rng, n, "low_lines").astype(np.float32)
+    sid = rng.integers(0, 2, n).astype(np.int32)
+    carry = rng.uniform(size=n) < 0.5
+    T = np.eye(4, dtype=np.float32)
+    T[2, 3] = 0.02
+    ctx = QueryContext(sid, sid, carry, np.tile(T, (n, 1, 1)), np.full(n, 0.02, np.float32))
+    fn = kernel_check_fn(cm.check_config, stack, chunk=128)
+    rows = jnp.arange(n, dtype=jnp.int32)
+    got = np.asarray(
+        jax.jit(lambda q, c: fn.fn(stack, q, jnp.ones(n, bool), c, rows, True))(Q, ctx)
+    )
+    ref = np.zeros(n, bool)
+    for k in (0, 1):
+        bc = cm.BatchChecker(kernels[k], 128)
+        for held in (False, True):
+            sel = (sid == k) & (carry == held)
+            ref[sel] = bc.check(Q[sel], 0.02, T if held else None)
+    assert 0 < ref.sum() < n
+    np.testing.assert_array_equal(got, ref)
+    sizes = cm.KernelSizes.covering(kernels)
+    bigger = dataclasses.replace(sizes, n_boxes=sizes.n_boxes + 1)
+    with pytest.raises(InvalidConfig, match="KernelSizes"):
+        cm.stack_kernels([kernels[0], cm.make_sphere_kernel(scenes[1], padding=0.0, sizes=bigger)])
 
 
 def test_bad_inputs_raise_project_errors(scenes, kernels):

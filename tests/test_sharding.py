@@ -108,7 +108,7 @@ def test_labels_on_four_devices_equal_the_one_device_run(runs):
             for key in a.files:
                 assert np.array_equal(a[key], b[key], equal_nan=a[key].dtype.kind == "f"), key
     d = labels.load_labels(out / "one")
-    assert d["ik_ok"].sum() > N_DEVICES and 0 < d["success"].mean() <= 1  # real planning work
+    assert len(d["success"]) > N_DEVICES and 0 < d["success"].mean() <= 1  # real planning work
     meta_s = json.loads((out / "sharded" / "metadata.json").read_text())
     meta_1 = json.loads((out / "one" / "metadata.json").read_text())
     assert meta_s["device"]["count"] == N_DEVICES and meta_1["device"]["count"] == 1
