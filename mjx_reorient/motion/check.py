@@ -119,7 +119,7 @@ class PlanChecker:
         self.scene = scene if scene is not None else Scene(problem)
         m = self.model = self.scene.model
         self.data = mujoco.MjData(m)
-        self.data.qpos[:] = self.scene.data.qpos
+        self.data.qpos[:] = m.qpos0  # set_state writes every qpos before each check
         self.tcp = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SITE, robot.TCP_SITE)
         self.policy = ContactPolicy.of(self.scene, config.table_touch_depth)
         self.left_pads, self.right_pads = self.policy.pads
