@@ -17,9 +17,11 @@ placement; a placement that overlaps the clutter is redrawn).
   (MuJoCo hand check at the pose), then the same IK in quality order until one succeeds.
 
 Times per pose are wall-clock with the object's grasps already computed (their one-off cost per
-object is reported separately): ``new_ms`` is ``pose_grasps`` with the default cap (8 grasps,
-each IK-checked), ``new_first_ms`` stops at the first usable grasp, ``new_free_ms`` is the
-collision filtering alone, ``old_ms`` the old filter plus IK to the first usable grasp.
+object is reported separately, and each scene's checkers are built before the clock starts):
+``new_first_ms`` is ``pose_grasps`` stopping at the first usable grasp and ``old_ms`` the old
+filter plus IK to the first usable grasp (every pose); on every ``--time-every``-th pose also
+``new_ms``, ``pose_grasps`` with the default cap (8 grasps, each IK-checked), and
+``new_free_ms``, the collision filtering alone.
 """
 
 from __future__ import annotations
@@ -113,32 +115,33 @@ def _old_covered(problem, obj, pose, legacy_cfg, old_filter) -> tuple[bool, floa
     return ok, time.perf_counter() - t0
 
 
-def run_pose(problem, obj, pose, cfg, legacy_cfg) -> dict:
+def run_pose(problem, obj, pose, cfg, legacy_cfg, timing: bool) -> dict:
     new_filter = grasp_filter.PoseFilter(problem, obj, cfg)
     old_filter = grasp_filter.PoseFilter(
         problem, obj, legacy_cfg, grasps.AntipodalGraspPlanner(legacy_cfg)
     )
-    t0 = time.perf_counter()
-    new_filter.free(pose)
-    t_free = time.perf_counter() - t0
-    new_filter._ik_cache.clear()
+    # Each scene's checkers are built once, before the clock starts.
+    _ = (new_filter.hand_checker, new_filter.checker, old_filter.checker)
+    grasps._scene_checker(problem, obj, legacy_cfg)
     t0 = time.perf_counter()
     first = new_filter.grasps_at(pose, max_grasps=1)
     t_first = time.perf_counter() - t0
-    new_filter._ik_cache.clear()
-    t0 = time.perf_counter()
-    capped = new_filter.grasps_at(pose)
-    t_new = time.perf_counter() - t0
     old_ok, t_old = _old_covered(problem, obj, pose, legacy_cfg, old_filter)
-    return {
+    row = {
         "new": len(first) > 0,
-        "new_n": len(capped),
         "old": bool(old_ok),
-        "new_ms": 1e3 * t_new,
         "new_first_ms": 1e3 * t_first,
-        "new_free_ms": 1e3 * t_free,
         "old_ms": 1e3 * t_old,
     }
+    if timing:
+        t0 = time.perf_counter()
+        new_filter.free(pose)
+        row["new_free_ms"] = 1e3 * (time.perf_counter() - t0)
+        new_filter._ik_cache.clear()
+        t0 = time.perf_counter()
+        row["new_n"] = len(new_filter.grasps_at(pose))
+        row["new_ms"] = 1e3 * (time.perf_counter() - t0)
+    return row
 
 
 def main() -> None:
@@ -146,6 +149,7 @@ def main() -> None:
     ap.add_argument("--objects", nargs="*", default=None, help="library names (default: all)")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--no-clutter", action="store_true", help="skip the 5-clutter runs")
+    ap.add_argument("--time-every", type=int, default=4, help="full timing on every n-th pose")
     ap.add_argument("--out", default="out/bench_grasps.json")
     args = ap.parse_args()
     cfg = grasps.GraspConfig()
@@ -169,15 +173,16 @@ def main() -> None:
             if not closable_from_above(obj, pose):
                 continue
             empty = Problem(obj=obj, start_pose=pose, goal_pose=pose, table=Table())
+            timing = len(rows) % args.time_every == 0
             row = {
                 "object": name,
                 "placement": k,
-                "empty": run_pose(empty, obj, pose, cfg, legacy_cfg),
+                "empty": run_pose(empty, obj, pose, cfg, legacy_cfg, timing),
             }
             if not args.no_clutter:
                 prob = _cluttered(name, pose, [[args.seed, i, k, j] for j in range(20)])
                 if prob is not None:
-                    row["clutter"] = run_pose(prob, obj, prob.start_pose, cfg, legacy_cfg)
+                    row["clutter"] = run_pose(prob, obj, prob.start_pose, cfg, legacy_cfg, timing)
             rows.append(row)
             print(json.dumps(row), flush=True)
 
@@ -186,7 +191,7 @@ def main() -> None:
         return (sum(got), len(got))
 
     def med(scene: str, key: str):
-        got = [r[scene][key] for r in rows if scene in r]
+        got = [r[scene][key] for r in rows if scene in r and key in r[scene]]
         return statistics.median(got) if got else None
 
     summary = {

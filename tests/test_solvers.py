@@ -17,7 +17,7 @@ from mjx_reorient.world.problem import load_problem
 BOX = (0.08, 0.04, 0.03)  # extents [m] of the test box: graspable across y from above
 
 
-def _problem(tmp_path, start, goal, name="p.json"):
+def _problem(tmp_path, start, goal, name="p.json", clutter=()):
     mesh = tmp_path / "box.stl"
     if not mesh.exists():
         trimesh.creation.box(extents=BOX).export(mesh)
@@ -26,7 +26,8 @@ def _problem(tmp_path, start, goal, name="p.json"):
         "object": {"mesh": "box.stl", "scale": 1.0},
         "start_pose": start,
         "goal_pose": goal,
-        "clutter": [{"box": [0.03, 0.03, 0.06], "pose": [0.3, 0.35, 0.06, 1, 0, 0, 0]}],
+        "clutter": [{"box": [0.03, 0.03, 0.06], "pose": [0.3, 0.35, 0.06, 1, 0, 0, 0]}]
+        + list(clutter),
     }
     path = tmp_path / name
     path.write_text(json.dumps(data))
@@ -85,6 +86,49 @@ def test_flip_needs_one_reorientation(flip):
     _check_and_execute(tmp, prob, plan)
 
 
+def _walls(x, y, gap=0.003):
+    """Four 12 cm walls ``gap`` [m] around the test box at (x, y), yaw 0: no finger fits."""
+    hx, hy = BOX[0] / 2, BOX[1] / 2
+    t = 0.005
+    return [
+        {"box": [hx, t, 0.06], "pose": [x, y + hy + gap + t, 0.06, 1, 0, 0, 0]},
+        {"box": [hx, t, 0.06], "pose": [x, y - hy - gap - t, 0.06, 1, 0, 0, 0]},
+        {"box": [t, hy + 0.01, 0.06], "pose": [x + hx + gap + t, y, 0.06, 1, 0, 0, 0]},
+        {"box": [t, hy + 0.01, 0.06], "pose": [x - hx - gap - t, y, 0.06, 1, 0, 0, 0]},
+    ]
+
+
+@pytest.mark.parametrize("where", ["start", "goal"])
+def test_walled_in_pose_is_no_grasp_at_that_pose(tmp_path, where):
+    h = BOX[2] / 2
+    start, goal = [0.5, 0.15, h, 1, 0, 0, 0], [0.5, -0.15, h, 1, 0, 0, 0]
+    walled = start if where == "start" else goal
+    prob = _problem(tmp_path, start, goal, clutter=_walls(walled[0], walled[1]))
+    plan = solve_es(prob, SolverConfig(budget=20, max_grasps=2))
+    assert plan.status == "no_solution"
+    assert plan.stats["failures_by_kind"] == {f"no_grasp_at_{where}": 1}
+    assert f"no collision-free grasp at the {where} pose" in plan.reason
+    assert plan.stats[f"n_usable_at_{where}"] == 0
+    other = "goal" if where == "start" else "start"
+    assert plan.stats[f"n_usable_at_{other}"] > 0
+
+
+def test_budget_out_is_named(tmp_path):
+    h = BOX[2] / 2
+    prob = _problem(tmp_path, [0.5, 0.15, h, *_yaw(0.3)], [0.5, -0.15, h, *_yaw(-0.4)])
+    plan = solve_es(prob, SolverConfig(budget=1e-3, max_grasps=2))
+    assert plan.status == "no_solution"
+    assert plan.stats["failures_by_kind"].get("budget_exhausted") == 1
+    assert plan.stats["budget_exhausted"] is True
+    assert "budget exhausted" in plan.reason
+
+
+def test_flip_counts_the_direct_pair_as_sharing_no_grasp(flip):
+    """Upside down, no grasp from above at the start comes from above at the goal."""
+    _, _, plan = flip
+    assert plan.stats["failures_by_kind"].get("no_shared_grasp", 0) >= 1
+
+
 def test_unreachable_goal_is_no_solution(tmp_path):
     h = BOX[2] / 2
     # The table corner, 1.1 m from the base: beyond the Panda's reach.
@@ -92,6 +136,9 @@ def test_unreachable_goal_is_no_solution(tmp_path):
     plan = solve_es(prob, SolverConfig(budget=20, max_grasps=2))
     assert plan.status == "no_solution"
     assert plan.reason
+    kinds = plan.stats["failures_by_kind"]
+    assert kinds.get("ik_unreachable", 0) >= 1 and "planning_failed" not in kinds
+    assert "no collision-free IK" in plan.reason
     path = save_plan(plan, tmp_path / "none.json", prob)
     plan2, prob2 = load_plan(path)
     assert plan2.status == "no_solution" and check_plan(plan2, prob2).ok

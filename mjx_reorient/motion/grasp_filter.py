@@ -13,8 +13,8 @@ already free of the object along the whole approach, no cap) and keeps, in this 
 3. hands clear of the clutter: grasps whose swept hand box (the bounding box of those corners)
    meets a clutter item's bounding box are checked by :class:`~.grasps.HandChecker` (MuJoCo C)
    along the approach, the others are free;
-4. then, best first by the per-pose quality (the grasp's quality times a small penalty for
-   approaches far from top-down), collision-free IK of the arm (batched damped least squares,
+4. then, best first by the per-pose quality (the grasp's quality times penalties for
+   approaches far from top-down and for approaches pointing back at the robot), collision-free IK of the arm (batched damped least squares,
    :func:`~.ik.solve_ik_batch`, validity from :class:`~.collision.CollisionChecker`), skipping
    grasps within ``nms_distance`` / ``nms_angle`` of one already kept, until ``max_grasps``.
 
@@ -26,6 +26,7 @@ caches one per problem.
 from __future__ import annotations
 
 import dataclasses
+import time
 from collections import OrderedDict
 from dataclasses import dataclass
 from functools import cache
@@ -40,11 +41,22 @@ from mjx_reorient.motion.collision import DEFAULT_PADDING, CollisionChecker
 from mjx_reorient.motion.ik import IKConfig, solve_ik_batch
 from mjx_reorient.world import robot
 
-__all__ = ["HandBoxes", "hand_boxes", "hand_corners", "PoseFilter", "pose_grasps", "side_factor"]
+__all__ = [
+    "HandBoxes",
+    "hand_boxes",
+    "hand_corners",
+    "PoseFilter",
+    "pose_grasps",
+    "side_factor",
+    "pose_factor",
+]
 
 SIDE_PENALTY = 0.1
 """Fraction of quality lost by a horizontal approach relative to a top-down one (linear in
 ``1 + approach_z``): among equally good contacts, grasps from above come first."""
+
+BACK_PENALTY = 0.3
+"""Fraction of quality lost by a horizontal approach pointing straight at the robot's base."""
 
 IK_CHUNK = 16
 """Grasps solved per IK batch while looking for the best ``max_grasps`` reachable ones."""
@@ -124,6 +136,16 @@ def hand_corners(tcp: np.ndarray, opening: np.ndarray, back: float = 0.0) -> np.
 def side_factor(approach_z: np.ndarray) -> np.ndarray:
     """Quality factor of an approach direction's z component: 1 top-down, 0.9 horizontal."""
     return 1.0 - SIDE_PENALTY * np.clip(1.0 + np.asarray(approach_z), 0.0, 1.0)
+
+
+def pose_factor(tcp: np.ndarray) -> np.ndarray:
+    """Per-pose quality factor of world grasps (N, 4, 4): :func:`side_factor` times a penalty
+    for approaches that point back towards the robot's base (the hand reaching over the object
+    and pulling towards the base; from there the straight retreat soon leaves the workspace)."""
+    a = tcp[:, :3, 2]
+    radial = tcp[:, :2, 3] / np.maximum(np.linalg.norm(tcp[:, :2, 3], axis=1, keepdims=True), 1e-9)
+    back = np.clip(-np.einsum("ij,ij->i", a[:, :2], radial), 0.0, 1.0)
+    return side_factor(a[:, 2]) * (1.0 - BACK_PENALTY * back)
 
 
 def _clutter_boxes(problem, margin: float) -> np.ndarray:
@@ -210,7 +232,7 @@ class PoseFilter:
 
         Returns:
             ``mask`` (G,) bool over the object's grasps, and the per-pose quality (G,)
-            (the grasp's quality times :func:`side_factor`).
+            (the grasp's quality times :func:`pose_factor`).
         """
         cfg = self.config
         p = check_pose(pose, "pose")
@@ -220,7 +242,7 @@ class PoseFilter:
             return mask, np.zeros(0)
         tcp = pose_to_matrix(p) @ self.grasps.tcp
         az = tcp[:, 2, 2]
-        quality = np.asarray(self.grasps.quality) * side_factor(az)
+        quality = np.asarray(self.grasps.quality) * pose_factor(tcp)
         top = float(self.problem.table.height)
         ok = (az <= cfg.max_approach_up) & (tcp[:, 2, 3] >= top + cfg.min_tcp_height)
         rows = np.flatnonzero(ok)
@@ -297,12 +319,14 @@ class PoseFilter:
         ik: bool = True,
         poses: tuple = (),
         reach_fn=None,
+        deadline: float | None = None,
     ) -> np.ndarray:
         """The best ``k`` rows of ``mask`` by ``quality``, mutually apart (NMS), IK-reachable at
         ``pose`` and every pose of ``poses`` when ``ik``; rows of the object grasps, best first.
 
         ``reach_fn(pose, rows) -> (R,) bool`` replaces :meth:`reachable` (e.g. a solver's own
-        IK, so that the test and the plan agree)."""
+        IK, so that the test and the plan agree). ``deadline``
+        (a ``time.perf_counter()`` value) stops the search early, returning what was found."""
         cfg = self.config
         idx = np.flatnonzero(mask)
         idx = idx[np.argsort(-quality[idx], kind="stable")]
@@ -322,6 +346,8 @@ class PoseFilter:
 
         pos = 0
         while len(chosen) < k and pos < idx.size:
+            if deadline is not None and time.perf_counter() > deadline:
+                break
             batch = []
             while pos < idx.size and len(batch) < IK_CHUNK:
                 i = int(idx[pos])

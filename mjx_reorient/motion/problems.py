@@ -29,10 +29,12 @@ class GraspableConfig:
     sample: SampleConfig = field(default_factory=SampleConfig)
     """How each candidate problem is drawn (objects, clutter, placement)."""
     grasp: grasplib.GraspConfig = field(
-        default_factory=lambda: grasplib.GraspConfig(hand_margin=DEFAULT_PADDING + 0.001)
+        default_factory=lambda: grasplib.GraspConfig(
+            hand_margin=DEFAULT_PADDING + 0.001, pregrasp_distance=0.08
+        )
     )
     """Grasp settings of the test; the default matches ES's (hand margin 1 mm above the
-    planner's 4 mm collision padding)."""
+    planner's 4 mm collision padding, the sequence's 8 cm straight approach)."""
     restricted: bool = True
     """False: return ``sample_problem(seed)`` unchanged (the unrestricted sampler)."""
     max_tries: int = 50

@@ -97,15 +97,15 @@ FAILURE_KINDS = (
 class GraspTable:
     """The object's grasps and, per object pose, which of them are usable there.
 
-    Collision filtering is :class:`~mjx_reorient.motion.grasp_filter.PoseFilter` (every grasp of
-    the object, filtered at the pose, no cap before the filters); reachability is the
-    sequencer's own collision-free IK, so a grasp found reachable here is the one a pick uses.
+    Collision filtering and reachability are :class:`~mjx_reorient.motion.grasp_filter.PoseFilter`
+    (every grasp of the object, filtered at the pose, batched collision-free IK in the
+    sequencer's scene and padding, no cap before the filters).
 
     Args:
         sequencer: provides the scene and the IK.
         max_width: widest usable grasp in [m].
         config: grasp settings; default: :class:`GraspConfig` with a hand margin 1 mm above
-            the planner's collision padding.
+            the planner's collision padding and the sequence's approach / retreat distance.
     """
 
     def __init__(
@@ -115,9 +115,18 @@ class GraspTable:
         problem = sequencer.problem
         # The hand filter's margin exceeds the planner's collision padding, so a grasp it keeps
         # is not rejected again by the padded IK validity check.
-        self.config = config or grasplib.GraspConfig(hand_margin=sequencer.checker.padding + 0.001)
+        # The approach that must be free is the sequence's longest straight move at a grasp.
+        seq = sequencer.config
+        self.config = config or grasplib.GraspConfig(
+            hand_margin=sequencer.checker.padding + 0.001,
+            pregrasp_distance=max(seq.approach_distance, seq.retreat_distance),
+        )
         self.filter = PoseFilter(
-            problem, config=self.config, scene=sequencer.scene, padding=sequencer.checker.padding
+            problem,
+            config=self.config,
+            scene=sequencer.scene,
+            ik=sequencer.config.ik,
+            padding=sequencer.checker.padding,
         )
         self.grasps = self.filter.grasps
         self.usable = np.asarray(self.grasps.width) <= max_width
@@ -133,14 +142,15 @@ class GraspTable:
             self._masks[key] = (m & self.usable, q, np.asarray(pose, dtype=float))
         return self._masks[key]
 
-    def top(self, keys, k: int) -> tuple[list[int], str | None]:
+    def top(self, keys, k: int, deadline: float | None = None) -> tuple[list[int], str | None]:
         """The ``k`` best grasps free at every pose of ``keys`` (mask keys, poses registered by
         :meth:`mask`) and reachable by collision-free IK at each; ranked by the product of the
         per-pose qualities; mutually apart (the filter's NMS).
 
         Returns:
             The grasp rows, and None or the failure kind when the list is empty
-            (``"no_shared_grasp"`` or ``"ik_unreachable"``).
+            (``"no_shared_grasp"``, ``"ik_unreachable"``, or ``"out_of_time"`` when
+            ``deadline`` passed first).
         """
         entries = [self._masks[key] for key in keys]
         mask = np.logical_and.reduce([e[0] for e in entries])
@@ -150,14 +160,14 @@ class GraspTable:
         rank = base * np.prod([e[1] / base for e in entries], axis=0)
         poses = [e[2] for e in entries]
 
-        def reach(pose, rows):
-            return np.array(
-                [self.sequencer.reachable(pose, self.world(int(g), pose)) for g in rows]
-            )
-
-        rows = self.filter.select(poses[0], mask, rank, k, poses=tuple(poses[1:]), reach_fn=reach)
+        # Reachability by the filter's batched IK (from robot_q first, then restarts): far
+        # cheaper per grasp than one-by-one solves; the pick solves its own IK again.
+        rows = self.filter.select(
+            poses[0], mask, rank, k, poses=tuple(poses[1:]), deadline=deadline
+        )
         if rows.size == 0:
-            return [], "ik_unreachable"
+            late = deadline is not None and time.perf_counter() > deadline
+            return [], "out_of_time" if late else "ik_unreachable"
         return [int(g) for g in rows], None
 
     def world(self, g: int, pose: np.ndarray) -> np.ndarray:
@@ -180,16 +190,19 @@ def _no_solution(problem: Problem, reason: str, elapsed: float, stats: dict) -> 
     )
 
 
-def _describe(kinds: dict[str, int], detail: dict[str, int]) -> str:
+def _describe(kinds: dict[str, int], detail: dict[str, int], untried: int) -> str:
     """One line naming the failure kinds, most frequent first."""
     words = {
         "no_grasp_at_candidate": "reorientation candidates without a free grasp",
         "no_shared_grasp": "pose pairs sharing no free grasp",
         "ik_unreachable": "pose pairs whose shared grasps have no collision-free IK",
         "planning_failed": "sequences failed in planning",
-        "budget_exhausted": "time budget exhausted",
     }
-    parts = [f"{n} {words.get(k, k)}" for k, n in sorted(kinds.items(), key=lambda kv: -kv[1])]
+    parts = [
+        f"{n} {words[k]}" for k, n in sorted(kinds.items(), key=lambda kv: -kv[1]) if k in words
+    ]
+    if "budget_exhausted" in kinds:
+        parts.append(f"budget exhausted with {untried} candidates untried")
     if detail:
         top = sorted(detail.items(), key=lambda kv: -kv[1])[:2]
         parts.append("most often: " + "; ".join(f"{v}x {k}" for k, v in top))
@@ -277,7 +290,11 @@ def solve_es(problem: Problem, config: SolverConfig = SolverConfig()) -> Plan:
             no_grasp_at.append(int(k))
             cand_done[k] = True
             continue
-        g0s, why = table.top(("start", k), config.max_grasps)
+        deadline = t0 + config.budget
+        g0s, why = table.top(("start", k), config.max_grasps, deadline)
+        if why == "out_of_time":
+            out_of_time = True
+            break
         if why:
             count(why)
             cand_done[k] = True
@@ -285,7 +302,10 @@ def solve_es(problem: Problem, config: SolverConfig = SolverConfig()) -> Plan:
         if k == goal_k:
             gis = [None]
         else:
-            gis, why = table.top((k, goal_k), config.max_grasps)
+            gis, why = table.top((k, goal_k), config.max_grasps, deadline)
+            if why == "out_of_time":
+                out_of_time = True
+                break
             if why:
                 count(why)
                 cand_done[k] = True
@@ -345,7 +365,8 @@ def solve_es(problem: Problem, config: SolverConfig = SolverConfig()) -> Plan:
             if out_of_time
             else "no feasible sequence"
         )
-        reason = f"{why} ({n_seq} sequences tried; {_describe(kinds, reasons)})"
+        detail = _describe(kinds, reasons, len(cands) - n_visited)
+        reason = f"{why} ({n_seq} sequences tried; {detail})"
         return _no_solution(problem, reason, elapsed, stats)
     stats["segment_costs"] = best.segment_costs
     return Plan(
