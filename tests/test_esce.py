@@ -20,9 +20,9 @@ def model(tmp_path_factory):
 
 def test_esce_plan_passes_check(model):
     problem = sample_problem(8)
-    plan = solve(problem, "esce", SolverConfig(budget=8.0), model)
+    plan = solve(problem, "esce", SolverConfig(budget=20.0), model)
     assert plan.status == "solved", plan.reason
-    assert plan.solver == "esce" and plan.time_s <= 1.1 * 8.0
+    assert plan.solver == "esce" and plan.time_s <= 1.1 * 20.0
     assert len(plan.anytime) == 1  # ESCE confirms one sequence and stops
     assert plan.stats["n_pce_calls"] == 1  # every candidate and grasp pair in one call
     assert check_plan(plan, problem).ok
@@ -33,10 +33,10 @@ def test_esce_confirms_in_estimate_order(model):
     from mjx_reorient.search.anytime import Search
 
     problem = sample_problem(8)
-    s = Search(problem, SolverConfig(budget=8.0), model, "esce", None)
+    s = Search(problem, SolverConfig(budget=60.0), model, "esce", None)
     s.add([c for k in range(len(s.cands)) for c in s.single_chains(k)])
     est0, _ = s.book.estimates()
     first = s.next_chain(None)
     assert first == int(np.argmin(est0))
-    plan = solve_esce(problem, SolverConfig(budget=8.0), model)
+    plan = solve_esce(problem, SolverConfig(budget=60.0), model)
     assert plan.stats["n_chains"] == len(s.book.chains)

@@ -37,13 +37,25 @@ import numpy as np
 from mjx_reorient.motion.plan import Plan
 from mjx_reorient.motion.planning import PlannerConfig
 from mjx_reorient.motion.sequence import Sequencer
-from mjx_reorient.search.chains import ChainBook, OutOfTime, top_grasps
+from mjx_reorient.search.chains import ChainBook, OutOfTime
 from mjx_reorient.search.model import get_model
 from mjx_reorient.search.solvers import GraspTable, SolverConfig
 from mjx_reorient.world.placements import candidate_poses
 from mjx_reorient.world.problem import Problem
 
 __all__ = ["Search", "solve_anytime"]
+
+
+class _TimedSequencer(Sequencer):
+    """A sequencer whose grasp reachability checks (IK, inside the grasp table's selection) stop
+    at the search's deadline, so that set-up work cannot outlast the budget."""
+
+    deadline = float("inf")
+
+    def reachable(self, object_pose, t_grasp):
+        if time.perf_counter() > self.deadline:
+            raise OutOfTime
+        return super().reachable(object_pose, t_grasp)
 
 
 class Search:
@@ -71,7 +83,8 @@ class Search:
                 planner=config.planner, time_limit=config.transit_time_limit, seed=config.seed
             ),
         )
-        self.sq = Sequencer(problem, seq_cfg)
+        self.sq = _TimedSequencer(problem, seq_cfg)
+        self.sq.deadline = self.deadline
         self.table = GraspTable(self.sq, seq_cfg.max_grasp_width)
         self.cands = candidate_poses(
             problem.obj,
@@ -95,6 +108,8 @@ class Search:
         self.out_of_time = False
         self.interrupted = False
         self._masked: set = set()
+        self._shared: dict = {}
+        self._step_times: list[float] = []
 
     # --------------------------------------------------------------- grasps
 
@@ -102,20 +117,36 @@ class Search:
         """(G,) usable grasps at candidate row ``k`` (or ``"start"``)."""
         key = "start" if k == "start" else int(k)
         if key not in self._masked:
-            if time.perf_counter() > self.deadline:
-                raise OutOfTime
+            self._timed_step()
+            t = time.perf_counter()
+            out = self.table.mask(key, self.book.pose(k))
+            self._step_times.append(time.perf_counter() - t)
             self._masked.add(key)
+            return out
         return self.table.mask(key, self.book.pose(k))
+
+    def shared_grasps(self, a, b, n: int) -> list[int]:
+        """The ``n`` best grasps usable with the object at both ``a`` and ``b`` (candidate rows
+        or ``"start"``), with collision-free IK at each, mutually apart: the grasp table's own
+        selection, the one ES plans with."""
+        key = (a, b, n)
+        if key not in self._shared:
+            ka, kb = ("start" if a == "start" else int(a)), ("start" if b == "start" else int(b))
+            self.mask(a), self.mask(b)  # registers both poses with the table
+            self._timed_step()
+            t = time.perf_counter()
+            self._shared[key] = list(self.table.top([ka, kb], n)[0])
+            self._step_times.append(time.perf_counter() - t)
+        return self._shared[key]
 
     def single_chains(self, k: int) -> list:
         """Chains of candidate row ``k``: the direct sequence's grasps for the goal row, else the
         grasp pairs ``(g_0, g_I)`` of a single reorientation at ``k``."""
         n = self.config.priority.grasps_per_pose
-        m0, mk = self.mask("start"), self.mask(k)
-        g0s = top_grasps(self.table, m0 & mk, n)
+        g0s = self.shared_grasps("start", k, n)
         if k == self.goal_k:
             return [((), (g0,)) for g0 in g0s]
-        gis = top_grasps(self.table, mk & self.mask(self.goal_k), n)
+        gis = self.shared_grasps(k, self.goal_k, n) if g0s else []
         return [((k,), (g0, gi)) for g0 in g0s for gi in gis]
 
     def multi_chains(self, depth: int, order: np.ndarray) -> list:
@@ -126,11 +157,12 @@ class Search:
         out = []
         for ks in itertools.permutations(rows, depth):
             path = ["start", *ks, self.goal_k]
-            sets = [
-                top_grasps(self.table, self.mask(a) & self.mask(b), n)
-                for a, b in itertools.pairwise(path)
-            ]
-            if all(len(s) for s in sets):
+            sets = []
+            for a, b in itertools.pairwise(path):
+                sets.append(self.shared_grasps(a, b, n))
+                if not sets[-1]:
+                    break
+            if len(sets) == depth + 1 and all(sets):
                 out += [(ks, gs) for gs in itertools.product(*sets)]
         return out
 
@@ -219,26 +251,27 @@ class Search:
         )
 
     def candidate_order(self) -> np.ndarray:
-        """(K,) candidate rows by decreasing RPP Q-value; for a model without an RPP network,
-        by increasing least PCE-predicted cost of their chains (all priced in one call)."""
+        """(K,) candidate rows by decreasing RPP Q-value. A model without an RPP network gives
+        the direct sequence (goal row) first, then the candidates in their own order (stable
+        placements by probability), the pairs within each still ranked by the PCE."""
         t = time.perf_counter()
         if getattr(self.model, "has_rpp", True):
             q = np.asarray(self.model.rpp_q(self.problem, self.cands), float)
             order = np.argsort(-q.reshape(len(self.cands)), kind="stable")
             self.timing["order"] = "rpp"
         else:
-            first = len(self.book.chains)
-            self.add([c for k in range(len(self.cands)) for c in self.single_chains(k)])
-            est, _ = self.book.estimates()
-            best = np.full(len(self.cands), np.inf)
-            for c in range(first, len(self.book.chains)):
-                ks = self.book.chains[c][0]
-                k = ks[0] if ks else self.goal_k
-                best[k] = min(best[k], est[c])
-            order = np.argsort(best, kind="stable")
-            self.timing["order"] = "pce"
+            order = np.array([self.goal_k, *range(self.goal_k)], int)
+            self.timing["order"] = "direct first (no RPP)"
         self.timing["order_s"] = time.perf_counter() - t
         return order
+
+    def _timed_step(self):
+        """Raise OutOfTime unless the remaining time fits half a typical grasp step (a pose's
+        hand filter or a grasp selection with IK), which cannot be interrupted."""
+        remaining = self.deadline - time.perf_counter()
+        typical = 0.5 * float(np.median(self._step_times)) if self._step_times else 0.0
+        if remaining <= typical:
+            raise OutOfTime
 
     def next_chain(self, prune_slack: float | None) -> int | None:
         """The untried chain of least estimate that may still succeed (and, with a best plan and

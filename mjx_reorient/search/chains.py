@@ -26,16 +26,16 @@ from mjx_reorient.motion.costs import FAIL_COST, plan_metric
 from mjx_reorient.motion.ik import tcp_pose
 from mjx_reorient.motion.plan import Step
 
-__all__ = ["PriorityConfig", "OutOfTime", "ChainResult", "ChainBook", "top_grasps"]
+__all__ = ["PriorityConfig", "OutOfTime", "ChainResult", "ChainBook"]
 
 
 @dataclass(frozen=True)
 class PriorityConfig:
     """Settings of the prioritized solvers (anytime, ESCE) beyond :class:`SolverConfig`'s."""
 
-    grasps_per_pose: int = 10
-    """Grasps (best by quality, collision-free hand) per pose from which the single-step grasp
-    pairs are formed and priced; unreachable ones fail fast in IK and drop their chains."""
+    grasps_per_pose: int = 6
+    """Grasps per pose pair (the grasp table's selection: free hand, collision-free IK at both
+    poses, best by quality, mutually apart) from which the grasp pairs are formed and priced."""
     tries_per_candidate: int = 2
     """Anytime, first pass: real plans tried per candidate (in Q order) before the next."""
     fail_threshold: float | None = None
@@ -87,13 +87,6 @@ class ChainResult:
     steps: list[Step]
     reorientation_poses: np.ndarray
     reason: str = ""
-
-
-def top_grasps(table, mask: np.ndarray, k: int) -> np.ndarray:
-    """Indices of the ``k`` best grasps by quality where ``mask`` holds (no IK check)."""
-    idx = np.flatnonzero(mask)
-    order = np.argsort(-np.asarray(table.grasps.quality)[idx], kind="stable")
-    return idx[order][:k]
 
 
 class ChainBook:
