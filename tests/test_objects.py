@@ -9,7 +9,8 @@ import numpy as np
 import pytest
 import trimesh
 
-from mjx_reorient.errors import InvalidMesh
+from mjx_reorient.errors import InvalidConfig, InvalidMesh
+from mjx_reorient.world.decomposition import DecompositionConfig, concavity, decompose
 from mjx_reorient.world.objects import (
     MAX_HULL_VERTICES,
     add_object_to_spec,
@@ -157,10 +158,22 @@ def test_non_watertight(tmp_path):
     mesh.export(path)
     obj = load_mesh_object(path)
     _check_loaded(obj)
-    # The collision hull covers every surface vertex.
+    assert len(obj.hulls) == 1  # convex up to the hole: one piece, no decomposition
+    # The piece lies inside the true surface's hull and reaches within a few mm of every vertex.
+    _assert_inside_true_hull(obj)
     hull = obj.hulls[0]
-    inside = hull.nearest.signed_distance(np.asarray(obj.mesh.vertices)) >= -1e-7
-    assert inside.all()
+    depth = hull.nearest.signed_distance(np.asarray(obj.mesh.vertices))
+    assert depth.min() > -3e-3
+
+
+def _assert_inside_true_hull(obj):
+    from scipy.spatial import ConvexHull
+
+    eq = ConvexHull(np.asarray(obj.mesh.vertices)).equations
+    for hull in obj.hulls:
+        assert np.max(np.asarray(hull.vertices) @ eq[:, :3].T + eq[:, 3]) < 1e-7
+    # Hence the object's lowest point in any orientation is a true-surface vertex.
+    assert np.allclose(obj.bounds, [obj.mesh.vertices.min(0), obj.mesh.vertices.max(0)])
 
 
 def test_ply(tmp_path):
@@ -226,3 +239,143 @@ def test_error_bad_scale(tmp_path, scale):
     trimesh.creation.box([0.05, 0.05, 0.05]).export(path)
     with pytest.raises(InvalidMesh, match="scale"):
         load_mesh_object(path, scale=scale)
+
+
+def test_error_directory(tmp_path):
+    d = tmp_path / "meshes.obj"
+    d.mkdir()
+    with pytest.raises(InvalidMesh, match="is a directory"):
+        load_mesh_object(d)
+
+
+def test_error_unsupported_format(tmp_path):
+    path = tmp_path / "thing.xyz"
+    path.write_text("1 2 3\n")
+    with pytest.raises(InvalidMesh, match="unsupported mesh format 'xyz'; valid: obj"):
+        load_mesh_object(path)
+
+
+@pytest.mark.parametrize("ext", ["obj", "stl", "ply", "off", "glb"])
+def test_error_binary_garbage(tmp_path, ext):
+    path = tmp_path / f"noise.{ext}"
+    path.write_bytes(np.random.default_rng(0).bytes(4096))
+    with pytest.raises(InvalidMesh, match=f"noise.{ext}") as info:
+        load_mesh_object(path)
+    assert "\n" not in str(info.value)
+    assert "module" not in str(info.value)  # no missing-dependency message
+
+
+def test_error_too_large_refused_before_reading(tmp_path, monkeypatch):
+    path = tmp_path / "big.stl"
+    with open(path, "wb") as f:  # a sparse 3 GB file: reading it would take long
+        f.truncate(3_000_000_000)
+    t0 = time.perf_counter()
+    with pytest.raises(InvalidMesh, match="3000.0 MB, over the 200 MB limit"):
+        load_mesh_object(path)
+    assert time.perf_counter() - t0 < 1.0
+    small = tmp_path / "box.stl"
+    trimesh.creation.box([0.05, 0.05, 0.05]).export(small)
+    with pytest.raises(InvalidMesh, match="over the 0 MB limit"):
+        load_mesh_object(small, max_bytes=100)
+    monkeypatch.setenv("MJX_REORIENT_MAX_MESH_MB", "0.0001")
+    with pytest.raises(InvalidMesh, match="limit"):
+        load_mesh_object(small)
+    monkeypatch.setenv("MJX_REORIENT_MAX_MESH_MB", "lots")
+    with pytest.raises(InvalidMesh, match="MJX_REORIENT_MAX_MESH_MB"):
+        load_mesh_object(small)
+
+
+# --- convex decomposition of concave user meshes ------------------------------------------
+
+FAST = DecompositionConfig(resolution=300, mcts_iterations=20, mcts_nodes=10, threshold=0.1)
+"""Low-resolution CoACD settings that keep a test run to a few seconds."""
+
+CUP = dict(outer=0.04, inner=0.034, height=0.09, bottom=0.008)
+
+
+def _cup(sections=16) -> trimesh.Trimesh:
+    """A watertight cup (outer radius 4 cm, wall 6 mm, 9 cm tall) by revolving its profile."""
+    r0, r1, h, b = CUP["outer"], CUP["inner"], CUP["height"], CUP["bottom"]
+    profile = np.array([[0, 0], [r0, 0], [r0, h], [r1, h], [r1, b], [0, b]])
+    return trimesh.creation.revolve(profile, sections=sections)
+
+
+def _covered(obj, points) -> np.ndarray:
+    """Whether each point (N, 3) is inside some collision piece."""
+    inside = np.zeros(len(points), dtype=bool)
+    for hull in obj.hulls:
+        inside |= hull.nearest.signed_distance(points) > 0
+    return inside
+
+
+@pytest.fixture
+def cache(tmp_path, monkeypatch):
+    d = tmp_path / "cache"
+    monkeypatch.setenv("MJX_REORIENT_CACHE", str(d))
+    return d
+
+
+def test_cup_cavity_is_free_space(tmp_path, cache):
+    cup = _cup()
+    assert cup.is_watertight
+    path = tmp_path / "cup.stl"
+    cup.export(path)
+    obj = load_mesh_object(path, decomposition=FAST)
+    assert 2 <= len(obj.hulls) <= FAST.max_pieces
+    for hull in obj.hulls:
+        assert len(hull.vertices) <= MAX_HULL_VERTICES
+        assert hull.volume > 0 and hull.is_convex
+    _assert_inside_true_hull(obj)
+    # Inside the cup, well away from the wall and the bottom: free space, at several heights.
+    cavity = np.array([[0.0, 0.0, z] for z in (0.03, 0.05, 0.07, 0.085)])
+    cavity = np.concatenate([cavity, [[0.015, 0.01, 0.06], [-0.012, -0.015, 0.04]]])
+    assert not _covered(obj, cavity).any()
+    # The wall and the bottom are solid.
+    wall = np.array([[0.037 * np.cos(a), 0.037 * np.sin(a), 0.045] for a in np.linspace(0, 6, 8)])
+    assert _covered(obj, wall).mean() >= 0.75
+    assert _covered(obj, np.array([[0.0, 0.0, 0.004]])).all()
+    # A single hull would fill the cavity.
+    one = load_mesh_object(path, decomposition=None)
+    assert len(one.hulls) == 1 and _covered(one, cavity).all()
+    # The pieces compile in MuJoCo and on MJX.
+    from mujoco import mjx
+
+    model = table_scene(obj).compile()
+    assert mjx.put_model(model).ngeom == model.ngeom
+
+
+def test_decomposition_cached_and_deterministic(cache):
+    cup = _cup(sections=12)
+    first, hit = decompose(cup, FAST)
+    assert not hit
+    assert len(list((cache / "coacd").glob("*.npz"))) == 1
+    t0 = time.perf_counter()
+    again, hit = decompose(cup, FAST)
+    assert hit and time.perf_counter() - t0 < 0.5
+    fresh, hit = decompose(cup, FAST, use_cache=False)  # same seed, computed anew
+    assert not hit
+    for pieces in (again, fresh):
+        assert len(pieces) == len(first)
+        for a, b in zip(first, pieces, strict=True):
+            assert np.allclose(np.sort(a.vertices, axis=0), np.sort(b.vertices, axis=0))
+    # A corrupt cache entry is recomputed, not trusted.
+    entry = next((cache / "coacd").glob("*.npz"))
+    entry.write_bytes(b"junk")
+    pieces, hit = decompose(cup, FAST)
+    assert not hit and len(pieces) == len(first)
+
+
+def test_convex_meshes_skip_the_decomposition(cache):
+    ball = trimesh.creation.icosphere(subdivisions=3, radius=0.04)
+    assert concavity(ball) < 2e-3
+    assert concavity(_cup()) > 0.02  # the cavity is 3.4 cm from the hull's top
+    pieces, hit = decompose(ball)
+    assert len(pieces) == 1 and len(pieces[0].vertices) <= MAX_HULL_VERTICES and not hit
+    assert not (cache / "coacd").exists()  # nothing worth caching
+
+
+def test_decomposition_config_validated():
+    with pytest.raises(InvalidConfig, match="max_pieces"):
+        DecompositionConfig(max_pieces=0)
+    with pytest.raises(InvalidConfig, match="threshold"):
+        DecompositionConfig(threshold=0.0)

@@ -2,10 +2,13 @@
 
 An :class:`ObjectModel` holds the true surface (``mesh``) and convex collision pieces (``hulls``,
 each with at most :data:`MAX_HULL_VERTICES` vertices so MJX can collide them) in the object's own
-frame, in metres. Library objects are generated from fixed parameters and seeds (no files); their
-frame has its origin at the centre of mass and axes aligned with the shape. User meshes
-(:func:`load_mesh_object`) keep their own frame: a pose in a problem file is the pose of the
-mesh's frame after scaling.
+frame, in metres. Library objects are generated from fixed parameters and seeds (no files) as
+unions of convex pieces; their frame has its origin at the centre of mass and axes aligned with the
+shape. User meshes (:func:`load_mesh_object`) keep their own frame (a pose in a problem file is the
+pose of the mesh's frame after scaling); their collision pieces come from a CoACD convex
+decomposition (:mod:`mjx_reorient.world.decomposition`, cached on disk), so cavities, rims and
+handles stay free space. Every piece lies inside the convex hull of the true surface, so the lowest
+point of the object in any orientation is a vertex of the true surface (``support``).
 """
 
 from __future__ import annotations
@@ -17,9 +20,12 @@ from dataclasses import dataclass, field
 import mujoco
 import numpy as np
 import trimesh
+from scipy.spatial import ConvexHull, QhullError
 
 from mjx_reorient.errors import InvalidMesh
 from mjx_reorient.geometry import check_pose, matrix_to_quat
+from mjx_reorient.world.decomposition import DEFAULT as DEFAULT_DECOMPOSITION
+from mjx_reorient.world.decomposition import DecompositionConfig, decompose, inscribed_hull
 
 __all__ = [
     "MAX_HULL_VERTICES",
@@ -28,6 +34,7 @@ __all__ = [
     "load_library_object",
     "build_library_object",
     "load_mesh_object",
+    "max_mesh_bytes",
     "reduce_hull",
     "add_object_to_spec",
 ]
@@ -43,6 +50,10 @@ MASS_RANGE = (0.03, 0.6)
 
 MAX_VISUAL_FACES = 5000
 """Meshes with more faces are coarsened (vertex clustering) before becoming a visual geom."""
+
+MAX_MESH_MB = 200.0
+"""Mesh files larger than this many MB (10^6 bytes) are refused before reading; the environment
+variable ``MJX_REORIENT_MAX_MESH_MB`` overrides it."""
 
 
 @dataclass(frozen=True, eq=False)
@@ -67,12 +78,12 @@ class ObjectModel:
     category: str = "mesh"
     """Shape family (``"box"``, ``"mug"``, ...) or ``"mesh"`` for user files."""
     support: np.ndarray = field(default=None)  # type: ignore[assignment]
-    """Vertices of the convex hull of all collision and surface points, shape (V, 3): the
-    lowest point of the object in any orientation is one of them."""
+    """Vertices of the convex hull of the true surface (``mesh``), shape (V, 3): the lowest point
+    of the object in any orientation is one of them (collision pieces lie inside this hull)."""
 
     @property
     def bounds(self) -> np.ndarray:
-        """Axis-aligned bounds of collision pieces and mesh, shape (2, 3), [m]."""
+        """Axis-aligned bounds of the true surface, shape (2, 3), [m]."""
         return np.stack([self.support.min(axis=0), self.support.max(axis=0)])
 
     @property
@@ -154,11 +165,13 @@ def _mass_properties(pieces, density: float):
     return volume, com, inertia
 
 
-def _finish(name, category, mesh, hulls, com, inertia_per_density, volume) -> ObjectModel:
+def _finish(
+    name, category, mesh, hulls, com, inertia_per_density, volume, support=None
+) -> ObjectModel:
     mass = float(np.clip(DENSITY * volume, *MASS_RANGE))
     inertia = inertia_per_density * (mass / volume)
-    pts = np.concatenate([np.asarray(mesh.vertices)] + [np.asarray(h.vertices) for h in hulls])
-    support = np.asarray(_convex(pts).vertices)
+    if support is None:
+        support = np.asarray(_convex(np.asarray(mesh.vertices)).vertices)
     for h in hulls:
         h.vertices.flags.writeable = False
     return ObjectModel(
@@ -409,18 +422,62 @@ def load_library_object(name: str) -> ObjectModel:
 # User meshes
 
 
+_MESH_FORMATS = ("obj", "stl", "ply", "off", "glb", "gltf")
+
+
+def max_mesh_bytes() -> int:
+    """Largest mesh file in bytes that :func:`load_mesh_object` reads (see :data:`MAX_MESH_MB`)."""
+    env = os.environ.get("MJX_REORIENT_MAX_MESH_MB")
+    if env is None:
+        return int(MAX_MESH_MB * 1e6)
+    try:
+        mb = float(env)
+    except ValueError:
+        mb = float("nan")
+    if not (np.isfinite(mb) and mb > 0):
+        raise InvalidMesh(f"MJX_REORIENT_MAX_MESH_MB must be a positive number, got {env!r}")
+    return int(mb * 1e6)
+
+
+def _check_file(path: str, max_bytes: int | None) -> None:
+    """Refuse a missing path, a directory, an unknown format or an oversized file before reading."""
+    if os.path.isdir(path):
+        raise InvalidMesh(f"{path}: is a directory, not a mesh file")
+    if not os.path.exists(path):
+        raise InvalidMesh(f"{path}: mesh file not found")
+    if not os.path.isfile(path):
+        raise InvalidMesh(f"{path}: not a regular file")
+    ext = os.path.splitext(path)[1].lower().lstrip(".")
+    if ext not in _MESH_FORMATS:
+        raise InvalidMesh(
+            f"{path}: unsupported mesh format {ext or '(no extension)'!r}; "
+            f"valid: {', '.join(_MESH_FORMATS)}"
+        )
+    limit = max_mesh_bytes() if max_bytes is None else int(max_bytes)
+    size = os.stat(path).st_size
+    if size > limit:
+        raise InvalidMesh(
+            f"{path}: file is {size / 1e6:.1f} MB, over the {limit / 1e6:.0f} MB limit "
+            "(MJX_REORIENT_MAX_MESH_MB raises it)"
+        )
+    if size == 0:
+        raise InvalidMesh(f"{path}: file is empty")
+
+
 def _read_mesh(path: str) -> trimesh.Trimesh:
     ext = os.path.splitext(path)[1].lower().lstrip(".")
     attempts = [{"skip_materials": True}, {}] if ext == "obj" else [{}]
     last = None
     for kwargs in attempts:
         try:
-            loaded = trimesh.load(path, force="mesh", process=False, **kwargs)
+            with np.errstate(all="ignore"):
+                loaded = trimesh.load(path, force="mesh", process=False, **kwargs)
             break
         except Exception as exc:  # noqa: BLE001 - trimesh raises many kinds on bad files
             last = exc
     else:
-        raise InvalidMesh(f"{path}: cannot parse mesh file ({type(last).__name__}: {last})")
+        why = str(last).splitlines()[0][:200] if str(last) else type(last).__name__
+        raise InvalidMesh(f"{path}: cannot parse the {ext.upper()} file ({why})")
     if isinstance(loaded, trimesh.Scene):  # force='mesh' normally merges; be safe
         geoms = [g for g in loaded.dump() if isinstance(g, trimesh.Trimesh)]
         loaded = trimesh.util.concatenate(geoms) if geoms else trimesh.Trimesh()
@@ -429,20 +486,37 @@ def _read_mesh(path: str) -> trimesh.Trimesh:
     return loaded
 
 
-def load_mesh_object(path, scale: float = 1.0, name: str | None = None) -> ObjectModel:
-    """Load a user's OBJ / STL / PLY as an object, keeping the file's frame (no recentring).
+def _single_hull(hull_vertices: np.ndarray) -> list[trimesh.Trimesh]:
+    pts = inscribed_hull(hull_vertices, MAX_HULL_VERTICES)
+    if pts is None:
+        raise InvalidMesh("mesh has zero volume (flat or degenerate: all points coplanar?)")
+    return [_convex(pts)]
+
+
+def load_mesh_object(
+    path,
+    scale: float = 1.0,
+    name: str | None = None,
+    decomposition: DecompositionConfig | None = DEFAULT_DECOMPOSITION,
+    max_bytes: int | None = None,
+) -> ObjectModel:
+    """Load a user's OBJ / STL / PLY / OFF / GLB as an object, keeping the file's frame.
 
     Args:
         path: mesh file; OBJ materials and textures are ignored (missing ones are fine).
         scale: uniform factor applied to the vertices (e.g. 0.001 for a file in mm).
         name: object name; defaults to the file's stem.
+        decomposition: settings of the CoACD convex decomposition that gives the collision
+            pieces (cached on disk by mesh hash); None gives one convex hull instead.
+        max_bytes: largest file size read; default :func:`max_mesh_bytes`.
 
-    Collision geometry is the convex hull of the mesh reduced to <= 64 vertices, grown slightly
-    so it covers every vertex; non-watertight meshes get the same treatment.
+    Every collision piece has at most 64 vertices and lies inside the convex hull of the true
+    surface. Mass properties come from the mesh when it is a closed volume, else from the pieces.
 
     Raises:
-        InvalidMesh: missing or unparseable file, no faces, NaN / infinite vertices, zero volume,
-            or a scale that is not a positive finite number.
+        InvalidMesh: missing path, a directory, an unknown format, a file over the size limit
+            (checked before reading), an unparseable file, no faces, NaN / infinite vertices,
+            zero volume, or a scale that is not a positive finite number.
     """
     path = os.fspath(path)
     try:
@@ -451,8 +525,7 @@ def load_mesh_object(path, scale: float = 1.0, name: str | None = None) -> Objec
         raise InvalidMesh(f"{path}: scale must be a positive number, got {scale!r}") from None
     if not np.isfinite(scale) or scale <= 0:
         raise InvalidMesh(f"{path}: scale must be a positive finite number, got {scale}")
-    if not os.path.isfile(path):
-        raise InvalidMesh(f"{path}: mesh file not found")
+    _check_file(path, max_bytes)
     raw = _read_mesh(path)
     verts = np.asarray(raw.vertices, dtype=float)
     faces = np.asarray(raw.faces)
@@ -460,31 +533,35 @@ def load_mesh_object(path, scale: float = 1.0, name: str | None = None) -> Objec
         raise InvalidMesh(f"{path}: mesh has no faces (empty or unparseable file)")
     if not np.all(np.isfinite(verts)):
         raise InvalidMesh(f"{path}: mesh has NaN or infinite vertex coordinates")
-    used = np.unique(faces.reshape(-1))
-    if used.max() >= len(verts):
+    if faces.max() >= len(verts) or faces.min() < 0:
         raise InvalidMesh(f"{path}: faces index vertices that do not exist")
     mesh = trimesh.Trimesh(vertices=verts * scale, faces=faces, process=True)
     pts = np.asarray(mesh.vertices)
     extent = float(np.ptp(pts, axis=0).max())
     try:
-        with np.errstate(invalid="ignore", divide="ignore"):
-            hull = _convex(pts)
-            hull_volume = float(hull.volume)
-    except Exception:  # noqa: BLE001 - qhull fails on flat / degenerate input
-        hull_volume = 0.0
+        hull = ConvexHull(pts)  # once: qhull takes seconds on 10^5 points all on the hull
+        hull_volume = float(hull.volume)
+    except (QhullError, ValueError):  # flat / degenerate input
+        hull, hull_volume = None, 0.0
     if extent <= 0 or hull_volume <= 1e-6 * extent**3:
         raise InvalidMesh(
             f"{path}: mesh has zero volume (flat or degenerate: all points coplanar?)"
         )
-    piece = reduce_hull(np.asarray(hull.vertices))
+    try:
+        if decomposition is None:
+            pieces = _single_hull(hull.points[hull.vertices])
+        else:
+            pieces, _ = decompose(mesh, decomposition, hull=hull)
+    except InvalidMesh as e:
+        raise InvalidMesh(f"{path}: {e}") from None
     if mesh.is_watertight and mesh.is_volume and mesh.volume > 1e-6 * extent**3:
         volume, com = float(mesh.volume), np.asarray(mesh.center_mass)
         inertia = np.asarray(mesh.moment_inertia)  # unit density, about com
     else:
-        volume, com = hull_volume, np.asarray(hull.center_mass)
-        inertia = np.asarray(hull.moment_inertia)
+        volume, com, inertia = _mass_properties(pieces, 1.0)
     stem = os.path.splitext(os.path.basename(path))[0]
-    return _finish(name or stem, "mesh", mesh, [piece], com, inertia, volume)
+    support = hull.points[hull.vertices]
+    return _finish(name or stem, "mesh", mesh, pieces, com, inertia, volume, support)
 
 
 # ---------------------------------------------------------------------------------------------

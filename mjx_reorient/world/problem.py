@@ -7,10 +7,16 @@ in the world frame, which is the robot base frame (z up). Mesh paths are relativ
 
 Defaults: ``table`` = :class:`Table` defaults, ``clutter`` = none, ``robot_q`` = the Panda's home
 configuration :data:`mjx_reorient.world.robot.HOME_Q`.
+
+Resting is judged on the true surface (the mesh's vertices, not the collision pieces): a start,
+goal or clutter pose whose lowest point is within :data:`SNAP_TOL` of the table top is moved
+vertically onto it, and :attr:`Problem.notes` says so in one line each; beyond that it is refused.
+Clutter may not overlap other clutter, the object's start pose or its goal pose.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 from dataclasses import dataclass, field
@@ -38,8 +44,13 @@ __all__ = [
 ]
 
 FORMAT = "mjx_reorient.problem/1"
-REST_TOL = 1e-3
-"""Largest gap or penetration in [m] between a resting object's lowest point and the table top."""
+SNAP_TOL = 5e-3
+"""Largest gap or penetration in [m] between a pose's lowest point and the table top that is
+snapped onto the table; larger ones are refused."""
+SNAP_MIN = 1e-6
+"""Gaps below this [m] are rounding: left as they are, with no note."""
+SUPPORT_TOL = 1e-3
+"""Points within this height [m] of the lowest point form the support that must be on the table."""
 
 
 @dataclass(frozen=True)
@@ -108,6 +119,8 @@ class Problem:
         robot_q: (7,) the arm's start configuration in [rad].
         object_source: how the problem file named the object (``{"library": ...}`` or mesh/scale).
         base_dir: directory that relative mesh paths are resolved against.
+        notes: one line per correction validation made (a pose snapped onto the table), for the
+            CLI to print as warnings; empty if the file was used as written.
     """
 
     obj: objlib.ObjectModel
@@ -118,6 +131,7 @@ class Problem:
     robot_q: np.ndarray | None = None
     object_source: dict = field(default_factory=dict)
     base_dir: Path = Path(".")
+    notes: tuple[str, ...] = ()
 
     def to_dict(self, relative_to: Path | None = None) -> dict:
         """The JSON-ready dict of this problem, mesh paths made relative to ``relative_to``."""
@@ -265,84 +279,149 @@ def problem_from_dict(data: dict, base_dir: Path = Path("."), validate: bool = T
         base_dir=Path(base_dir),
     )
     if validate:
-        validate_problem(problem)
+        problem = validate_problem(problem)
     return problem
 
 
 def _world_vertices(obj: objlib.ObjectModel, pose: np.ndarray) -> np.ndarray:
+    """The true surface's support points (V, 3) at ``pose``, in the world frame [m]."""
     t = pose_to_matrix(pose)
-    v = np.concatenate([np.asarray(h.vertices) for h in obj.hulls])
-    return v @ t[:3, :3].T + t[:3, 3]
+    return obj.support @ t[:3, :3].T + t[:3, 3]
 
 
-def _check_on_table(vertices: np.ndarray, table: Table, what: str) -> None:
-    """Raise InvalidPose unless a body with these world vertices rests on the table top."""
-    low = float(vertices[:, 2].min())
+_BOX_CORNERS = np.array([[sx, sy, sz] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)], float)
+
+
+def _clutter_support(c: Clutter) -> np.ndarray:
+    """Points (V, 3) whose lowest one is the clutter's lowest point, world frame [m]."""
+    if c.half_size is not None:
+        t = pose_to_matrix(c.pose)
+        return (_BOX_CORNERS * np.asarray(c.half_size)) @ t[:3, :3].T + t[:3, 3]
+    return _world_vertices(c.obj, c.pose)
+
+
+def _snap_onto_table(
+    pose: np.ndarray, support: np.ndarray, table: Table, what: str
+) -> tuple[np.ndarray, str | None]:
+    """``pose`` moved vertically so the lowest of ``support`` (its world points) is on the table.
+
+    Returns the pose and a note (None if nothing moved).
+
+    Raises:
+        InvalidPose: the gap or penetration is over :data:`SNAP_TOL`, or the support lies off the
+            table top.
+    """
+    low = float(support[:, 2].min())
     gap = low - table.height
-    if gap > REST_TOL:
-        raise InvalidPose(
-            f"{what}: floating {gap * 1000:.1f} mm above the table (must rest on it within {REST_TOL * 1000:.0f} mm)"
-        )
-    if gap < -REST_TOL:
-        raise InvalidPose(
-            f"{what}: penetrating the table by {-gap * 1000:.1f} mm (must rest on it within {REST_TOL * 1000:.0f} mm)"
-        )
-    support = vertices[vertices[:, 2] < low + 2 * REST_TOL, :2]
-    if not np.all(table.contains_xy(support)):
+    within = f"(at most {SNAP_TOL * 1000:.0f} mm is snapped onto the table)"
+    if gap > SNAP_TOL:
+        raise InvalidPose(f"{what}: floating {gap * 1000:.1f} mm above the table {within}")
+    if gap < -SNAP_TOL:
+        raise InvalidPose(f"{what}: penetrating the table by {-gap * 1000:.1f} mm {within}")
+    base = support[support[:, 2] < low + SUPPORT_TOL, :2]
+    if not np.all(table.contains_xy(base)):
         raise InvalidPose(
             f"{what}: not on the table (its support lies outside the table top {table.center} +- {table.half_size})"
         )
+    if abs(gap) <= SNAP_MIN:
+        return pose, None
+    out = np.array(pose, dtype=float)
+    out[2] -= gap
+    mm = abs(gap) * 1000
+    size = f"{mm:.1f}" if mm >= 0.05 else f"{mm:.3f}"
+    return out, f"{what}: snapped {size} mm {'down' if gap > 0 else 'up'} onto the table"
 
 
-def _convex_overlap(a: np.ndarray, b: np.ndarray, tol: float = 1e-3) -> bool:
-    """Whether two convex point sets (V, 3) overlap by more than ``tol`` [m] (separating axis test).
+@dataclass(frozen=True)
+class _Solid:
+    """Convex pieces of one item in the world: vertices and candidate separating axes."""
 
-    Candidate axes are the hulls' face normals; that is exact for the separation of convex
+    name: str
+    pieces: list[tuple[np.ndarray, np.ndarray]]  # (V, 3) vertices, (F, 3) face normals
+    lo: np.ndarray
+    hi: np.ndarray
+
+
+def _solid(name: str, pieces: list[tuple[np.ndarray, np.ndarray]], pose: np.ndarray) -> _Solid:
+    t = pose_to_matrix(pose)
+    world = [(v @ t[:3, :3].T + t[:3, 3], n @ t[:3, :3].T) for v, n in pieces]
+    allv = np.concatenate([v for v, _ in world])
+    return _Solid(name, world, allv.min(axis=0), allv.max(axis=0))
+
+
+def _object_pieces(obj: objlib.ObjectModel) -> list[tuple[np.ndarray, np.ndarray]]:
+    return [(np.asarray(h.vertices), np.asarray(h.face_normals)) for h in obj.hulls]
+
+
+def _clutter_solid(name: str, c: Clutter) -> _Solid:
+    if c.half_size is not None:
+        return _solid(name, [(_BOX_CORNERS * np.asarray(c.half_size), np.eye(3))], c.pose)
+    return _solid(name, _object_pieces(c.obj), c.pose)
+
+
+def _convex_overlap(a, b, tol: float = 1e-3) -> bool:
+    """Whether two convex pieces ``(vertices (V, 3), face normals (F, 3))`` overlap by more than
+    ``tol`` [m] (separating axis test).
+
+    Candidate axes are the pieces' face normals; that is exact for the separation of convex
     polytopes up to edge-edge cases, which only matter for penetration below ``tol`` here.
     """
-    import trimesh
-
-    axes = []
-    for pts in (a, b):
-        try:
-            axes.append(trimesh.convex.convex_hull(pts).face_normals)
-        except Exception:  # degenerate hull: fall back to the coordinate axes
-            axes.append(np.eye(3))
-    for n in np.concatenate(axes):
-        pa, pb = a @ n, b @ n
-        if pa.max() < pb.min() + tol or pb.max() < pa.min() + tol:
-            return False
-    return True
+    (va, na), (vb, nb) = a, b
+    axes = np.concatenate([na, nb])
+    pa, pb = va @ axes.T, vb @ axes.T
+    separated = (pa.max(axis=0) < pb.min(axis=0) + tol) | (pb.max(axis=0) < pa.min(axis=0) + tol)
+    return not bool(separated.any())
 
 
-def validate_problem(problem: Problem) -> None:
-    """Check that start, goal and clutter rest on the table and do not overlap.
+def _solids_overlap(a: _Solid, b: _Solid, tol: float = 1e-3) -> bool:
+    if np.any(a.hi < b.lo + tol) or np.any(b.hi < a.lo + tol):
+        return False
+    return any(_convex_overlap(x, y, tol) for x in a.pieces for y in b.pieces)
+
+
+def validate_problem(problem: Problem) -> Problem:
+    """Check that start, goal and clutter rest on the table and that clutter overlaps nothing.
+
+    Resting is judged on the true surface; poses within :data:`SNAP_TOL` of resting are snapped.
+
+    Returns:
+        ``problem`` with snapped poses and one note per snap in ``notes`` (the same object if
+        nothing moved).
 
     Raises:
-        InvalidPose: a pose floating, penetrating or off the table.
-        InvalidProblem: overlapping clutter, or clutter overlapping the object's start pose.
+        InvalidPose: a pose floating or penetrating by more than :data:`SNAP_TOL`, or off the table.
+        InvalidProblem: clutter overlapping other clutter, the object's start or its goal pose.
     """
-    table = problem.table
-    _check_on_table(_world_vertices(problem.obj, problem.start_pose), table, "start_pose")
-    _check_on_table(_world_vertices(problem.obj, problem.goal_pose), table, "goal_pose")
-    pieces = []
+    table, obj = problem.table, problem.obj
+    notes = list(problem.notes)
+    start, note = _snap_onto_table(
+        problem.start_pose, _world_vertices(obj, problem.start_pose), table, "start_pose"
+    )
+    notes += [note] if note else []
+    goal, note = _snap_onto_table(
+        problem.goal_pose, _world_vertices(obj, problem.goal_pose), table, "goal_pose"
+    )
+    notes += [note] if note else []
+    clutter = []
     for i, c in enumerate(problem.clutter):
-        verts = c.hull_vertices()
-        _check_on_table(np.concatenate(verts), table, f"clutter[{i}]")
-        pieces.append(verts)
-    start_pieces = [
-        np.asarray(h.vertices) @ pose_to_matrix(problem.start_pose)[:3, :3].T
-        + problem.start_pose[:3]
-        for h in problem.obj.hulls
+        pose, note = _snap_onto_table(c.pose, _clutter_support(c), table, f"clutter[{i}]")
+        notes += [note] if note else []
+        clutter.append(c if note is None else dataclasses.replace(c, pose=pose))
+    solids = [_clutter_solid(f"clutter[{i}]", c) for i, c in enumerate(clutter)]
+    pieces = _object_pieces(obj)
+    posed = [
+        _solid("the object's start pose", pieces, start),
+        _solid("the object's goal pose", pieces, goal),
     ]
-    named = [(f"clutter[{i}]", p) for i, p in enumerate(pieces)] + [
-        ("the object's start pose", start_pieces)
-    ]
-    for i in range(len(named)):
-        for j in range(i + 1, len(named)):
-            (na, pa), (nb, pb) = named[i], named[j]
-            if any(_convex_overlap(x, y) for x in pa for y in pb):
-                raise InvalidProblem(f"{na} overlaps {nb}")
+    for i, a in enumerate(solids):
+        for b in solids[i + 1 :] + posed:
+            if _solids_overlap(a, b):
+                raise InvalidProblem(f"{a.name} overlaps {b.name}")
+    if len(notes) == len(problem.notes):
+        return problem
+    return dataclasses.replace(
+        problem, start_pose=start, goal_pose=goal, clutter=tuple(clutter), notes=tuple(notes)
+    )
 
 
 def load_problem(path: str | Path, validate: bool = True) -> Problem:
@@ -487,5 +566,4 @@ def sample_problem(
         robot_q=HOME_Q.copy(),
         object_source={"library": name},
     )
-    validate_problem(problem)
-    return problem
+    return validate_problem(problem)
