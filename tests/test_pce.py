@@ -144,3 +144,35 @@ def test_load_pce_data_and_config_errors(tmp_path):
         PCEConfig(loss="l3")
     with pytest.raises(InvalidConfig):
         PCEConfig(lr=0.0)
+
+
+def test_reencode_from_stored_poses(tmp_path):
+    from scipy.spatial.transform import Rotation
+
+    from mjx_reorient.batch.encoding import input_dim
+
+    rng = np.random.default_rng(0)
+    n = 8
+    poses = []
+    for _ in range(2):
+        q = Rotation.random(n, random_state=rng).as_quat(scalar_first=True)
+        poses.append(np.concatenate([rng.uniform(0.2, 0.6, (n, 3)), q], 1))
+    d = tmp_path / "lab"
+    d.mkdir()
+    np.savez(
+        d / "test.npz",
+        x=np.zeros((n, 5), np.float32),
+        cost=np.full(n, 3.0, np.float32),
+        success=np.ones(n, bool),
+        start_pose=poses[0],
+        goal_pose=poses[1],
+    )
+    for enc in ("euler", "rot6d"):
+        data = load_pce_data(d, "test", enc)
+        assert data.x.shape == (n, input_dim(enc)) and data.encoding == enc
+        np.testing.assert_allclose(data.x[:, :3], poses[0][:, :3], atol=1e-6)
+    with pytest.raises(InvalidConfig):
+        PCEConfig(encoding="quat")
+    write_labels(tmp_path / "noposes", n_train=4, n_test=4)
+    with pytest.raises(InvalidConfig, match="re-encode"):
+        load_pce_data(tmp_path / "noposes", "test", "rot6d")

@@ -74,6 +74,11 @@ def register(subparsers) -> None:
     p.add_argument("--batch", type=int, default=128, help="minibatch size")
     p.add_argument("--activation", default="relu", help="hidden activation")
     p.add_argument("--loss", default="mse", help="regression losses to try (','): mse, l1, huber")
+    p.add_argument(
+        "--encoding",
+        default="auto",
+        help="auto (the labels' x) or euler / rot6d (re-encoded from the stored tcp poses)",
+    )
     p.set_defaults(func=cmd_sweep)
 
 
@@ -142,7 +147,10 @@ def cmd_eval_pce(args) -> int:
     from mjx_reorient.learn.pce_eval import eval_pce, load_pce_data
 
     model = load_model(args.model_dir)
+    # Re-encode from the stored poses with the model's encoding when the stored x differs.
     data = load_pce_data(args.data_dir, "test")
+    if data.x.shape[1] != model.input_dim or data.encoding != model.encoding:
+        data = load_pce_data(args.data_dir, "test", model.encoding)
     if data.x.shape[1] != model.input_dim:
         raise InvalidConfig(
             f"{args.data_dir}: inputs are {data.x.shape[1]}-D ({data.encoding!r}); the model "
@@ -217,6 +225,11 @@ def cmd_sweep(args) -> int:
         )
     except ValueError as e:
         raise InvalidConfig(f"sweep: cannot parse the grid ({e})") from None
-    table = run_sweep(spec, args.labels_dir, args.out, unseen_dir=args.unseen_dir or None)
+    from mjx_reorient.learn.config import PCEConfig
+
+    base = PCEConfig(encoding=args.encoding)
+    table = run_sweep(
+        spec, args.labels_dir, args.out, unseen_dir=args.unseen_dir or None, base=base
+    )
     sys.stdout.write(table)
     return 0

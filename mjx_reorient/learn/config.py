@@ -45,8 +45,9 @@ class PCEConfig:
     weight_decay: float = 0.0
     """Decoupled weight decay (AdamW) when > 0; plain Adam at 0."""
     encoding: str = "auto"
-    """Input encoding the model expects; ``"auto"`` takes the training labels' encoding, any other
-    value must match it."""
+    """Input encoding: ``"auto"`` trains on the labels' stored ``x``; ``"euler"`` or ``"rot6d"``
+    re-encodes every sample from its stored tcp poses (:func:`~mjx_reorient.learn.pce_eval.
+    load_pce_data`), the same way the solver encodes its segments."""
     val_fraction: float = 0.1
     """Share of the training set held back for validation (the last samples after a seeded
     shuffle); 0 disables it."""
@@ -78,6 +79,10 @@ class PCEConfig:
         _positive(self, "lr", "epochs", "batch", "ckpt_every", "log_every")
         if self.loss not in ("mse", "l1", "huber"):
             raise InvalidConfig(f"PCEConfig.loss: {self.loss!r} not known; valid: mse, l1, huber")
+        if self.encoding not in ("auto", "euler", "rot6d"):
+            raise InvalidConfig(
+                f"PCEConfig.encoding: {self.encoding!r} not known; valid: auto, euler, rot6d"
+            )
         if not 0.0 <= self.val_fraction < 1.0:
             raise InvalidConfig(
                 f"PCEConfig.val_fraction must be in [0, 1), got {self.val_fraction}"

@@ -399,9 +399,14 @@ def check_encoding(cfg: PCEConfig, data: PCEData) -> str:
     if cfg.encoding not in ("auto", data.encoding):
         raise InvalidConfig(
             f"pce.encoding {cfg.encoding!r} does not match the labels' {data.encoding!r} "
-            f"({data.source}); use 'auto' or {data.encoding!r}"
+            f"({data.source}); load them with load_pce_data(..., encoding={cfg.encoding!r})"
         )
     return data.encoding
+
+
+def data_encoding(cfg: PCEConfig) -> str | None:
+    """What :func:`load_pce_data` should be given for ``cfg``: None (stored ``x``) or a name."""
+    return None if cfg.encoding == "auto" else cfg.encoding
 
 
 def train_pce(cfg: PCEConfig, data: PCEData, seed: int, run=None, stage: str = "pce") -> PCEResult:

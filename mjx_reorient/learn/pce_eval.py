@@ -39,8 +39,17 @@ class PCEData:
     source: str
 
 
-def load_pce_data(labels_dir: str | Path, split: str) -> PCEData:
+def load_pce_data(labels_dir: str | Path, split: str, encoding: str | None = None) -> PCEData:
     """``train`` or ``test`` split of a labels folder (:mod:`mjx_reorient.batch.labels`).
+
+    Args:
+        labels_dir: the labels folder.
+        split: ``"train"`` or ``"test"``.
+        encoding: None keeps the stored ``x``; an encoding name (``"euler"``, ``"rot6d"``)
+            re-encodes every sample from its stored ``start_pose`` / ``goal_pose`` (and
+            ``carrying`` / ``extents`` where present, else 0) with today's
+            :func:`mjx_reorient.batch.encoding.encode`, so that the same labels can be compared
+            under several encodings and always match what the solver computes.
 
     Raises:
         InvalidConfig: a missing folder, file or array, or inconsistent shapes.
@@ -54,21 +63,42 @@ def load_pce_data(labels_dir: str | Path, split: str) -> PCEData:
     x = np.asarray(d["x"], np.float32)
     if x.ndim != 2 or len(x) != len(d["cost"]) or len(x) == 0:
         raise InvalidConfig(f"{labels_dir}/{split}.npz: x {x.shape} vs cost {d['cost'].shape}")
-    encoding = "unknown"
+    stored = "unknown"
     for name in ("metadata.json", "config.json"):
         p = Path(labels_dir) / name
         if p.is_file():
             meta = json.loads(p.read_text())
-            encoding = meta.get("encoding", meta.get("config", {}).get("encoding", encoding))
-            if encoding != "unknown":
+            stored = meta.get("encoding", meta.get("config", {}).get("encoding", stored))
+            if stored != "unknown":
                 break
+    if encoding is not None:
+        x = _reencode(d, encoding, f"{labels_dir}/{split}.npz")
+        stored = encoding
     return PCEData(
         x=x,
         cost=np.asarray(d["cost"], np.float32),
         success=np.asarray(d["success"]).astype(bool),
-        encoding=str(encoding),
+        encoding=str(stored),
         source=str(labels_dir),
     )
+
+
+def _reencode(d: dict, encoding: str, where: str) -> np.ndarray:
+    from mjx_reorient.batch.encoding import encode
+    from mjx_reorient.geometry import pose_to_matrix
+
+    if "start_pose" not in d or "goal_pose" not in d:
+        raise InvalidConfig(f"{where}: no start_pose/goal_pose to re-encode as {encoding!r}")
+    n = len(d["cost"])
+    carrying = np.asarray(d.get("carrying", np.zeros(n)), bool)
+    extents = np.asarray(d.get("extents", np.zeros((n, 3))), np.float64)
+    return encode(
+        pose_to_matrix(d["start_pose"]),
+        pose_to_matrix(d["goal_pose"]),
+        carrying,
+        extents,
+        encoding,
+    ).astype(np.float32)
 
 
 @dataclass(frozen=True)

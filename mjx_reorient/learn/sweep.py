@@ -131,9 +131,10 @@ def run_sweep(
 ) -> str:
     """Run the grid, write ``results.csv`` / ``results.md`` into ``out_dir``, return the markdown."""
     base = base or PCEConfig()
-    train = load_pce_data(labels_dir, "train")
-    test = load_pce_data(labels_dir, "test")
-    unseen = load_pce_data(unseen_dir, "test") if unseen_dir else None
+    enc = None if base.encoding == "auto" else base.encoding
+    train = load_pce_data(labels_dir, "train", enc)
+    test = load_pce_data(labels_dir, "test", enc)
+    unseen = load_pce_data(unseen_dir, "test", enc) if unseen_dir else None
     for name, d in (("test", test), ("unseen", unseen)):
         if d is not None and d.x.shape[1] != train.x.shape[1]:
             raise InvalidConfig(

@@ -66,7 +66,9 @@ def _write_config(run_dir: Path, cfg: TrainConfig) -> None:
     p.write_text(json.dumps(new, indent=2, sort_keys=True))
 
 
-def evaluate_pce_model(pce, labels_dir: str | Path, repeats: int = 20) -> dict:
+def evaluate_pce_model(
+    pce, labels_dir: str | Path, repeats: int = 20, encoding: str | None = None
+) -> dict:
     """Table I of ``pce`` (a :class:`PCEParams`) on ``labels_dir``'s ``test`` split.
 
     Both forwards are timed: the jitted Flax forward (``"jax"``) and the numpy forward of the
@@ -79,7 +81,7 @@ def evaluate_pce_model(pce, labels_dir: str | Path, repeats: int = 20) -> dict:
     from mjx_reorient.learn.infer import PCEForward
     from mjx_reorient.learn.pce import eval_pce, load_pce_data
 
-    data = load_pce_data(labels_dir, "test")
+    data = load_pce_data(labels_dir, "test", encoding)
     if data.x.shape[1] != pce.in_dim:
         raise InvalidConfig(
             f"{labels_dir}: inputs are {data.x.shape[1]}-D, the PCE expects {pce.in_dim}-D "
@@ -166,12 +168,13 @@ def train(
     pce = rpp_params = None
     try:
         if 1 in cfg.stages:
-            from mjx_reorient.learn.pce import load_pce_data, train_pce
+            from mjx_reorient.learn.pce import data_encoding, load_pce_data, train_pce
 
             t = time.perf_counter()
-            data = load_pce_data(cfg.labels_dir, "train")
+            enc = data_encoding(cfg.pce)
+            data = load_pce_data(cfg.labels_dir, "train", enc)
             for d in (cfg.labels_dir, cfg.unseen_dir):  # fail before training, not after
-                if d and (dim := load_pce_data(d, "test").x.shape[1]) != data.x.shape[1]:
+                if d and (dim := load_pce_data(d, "test", enc).x.shape[1]) != data.x.shape[1]:
                     raise InvalidConfig(
                         f"{d}: test inputs are {dim}-D, the training labels "
                         f"{cfg.labels_dir} {data.x.shape[1]}-D (made by another encoding or version)"
@@ -183,7 +186,7 @@ def train(
             t = time.perf_counter()
             for name, d in (("test", cfg.labels_dir), ("unseen", cfg.unseen_dir)):
                 if d:
-                    summary.eval[name] = evaluate_pce_model(pce, d)
+                    summary.eval[name] = evaluate_pce_model(pce, d, encoding=enc)
             (run_dir / "eval_pce.json").write_text(json.dumps(summary.eval, indent=2))
             summary.stage_wall_s["pce_eval"] = time.perf_counter() - t
         if 2 in cfg.stages:
