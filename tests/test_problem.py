@@ -115,3 +115,87 @@ def test_not_json(tmp_path):
         load_problem(p)
     with pytest.raises(InvalidProblem, match="cannot read"):
         load_problem(tmp_path / "missing.json")
+
+
+# --- resting on the true surface -------------------------------------------------------------
+
+
+@pytest.mark.parametrize("dz, word", [(0.003, "down"), (-0.002, "up"), (0.0049, "down")])
+def test_near_resting_pose_is_snapped(tmp_path, problem, dz, word):
+    d = problem.to_dict()
+    d["goal_pose"][2] += dz
+    p = load_problem(_write(tmp_path, d))
+    assert p.goal_pose[2] == pytest.approx(problem.goal_pose[2], abs=1e-9)
+    assert p.notes == (f"goal_pose: snapped {abs(dz) * 1000:.1f} mm {word} onto the table",)
+    assert load_problem(save_problem(p, tmp_path / "fixed.json")).notes == ()
+
+
+@pytest.mark.parametrize("dz, text", [(0.006, "floating 6.0 mm"), (-0.0051, "penetrating")])
+def test_beyond_snap_tolerance_is_refused(tmp_path, problem, dz, text):
+    d = problem.to_dict()
+    d["start_pose"][2] += dz
+    with pytest.raises(InvalidPose, match=f"start_pose: {text}.*at most 5 mm is snapped"):
+        load_problem(_write(tmp_path, d))
+
+
+def test_exact_problem_has_no_notes(tmp_path, problem):
+    assert problem.notes == ()
+    assert load_problem(save_problem(problem, tmp_path / "p.json")).notes == ()
+
+
+def test_clutter_is_snapped_too(tmp_path, problem):
+    d = problem.to_dict()
+    d["clutter"] = [{"box": [0.02, 0.02, 0.02], "pose": [0.3, -0.45, 0.0215, 1, 0, 0, 0]}]
+    p = load_problem(_write(tmp_path, d))
+    assert p.clutter[0].pose[2] == pytest.approx(0.02)
+    assert p.notes == ("clutter[0]: snapped 1.5 mm down onto the table",)
+
+
+def test_resting_judged_on_the_true_surface(tmp_path, problem):
+    """A dense round mesh whose lowest vertex touches the table rests, whatever its pieces."""
+    import trimesh
+
+    ball = trimesh.creation.icosphere(subdivisions=4, radius=0.03)  # 2562 vertices
+    ball.export(tmp_path / "ball.stl")
+    low = float(np.min(ball.vertices[:, 2]))
+    d = problem.to_dict()
+    d["object"] = {"mesh": "ball.stl"}
+    d["clutter"] = []
+    d["start_pose"] = [0.5, 0.0, -low, 1, 0, 0, 0]
+    d["goal_pose"] = [0.5, 0.2, -low, 1, 0, 0, 0]
+    p = load_problem(_write(tmp_path, d))
+    assert p.notes == ()
+    assert np.isclose(p.obj.support[:, 2].min(), low, atol=1e-6)
+    # No collision piece reaches below the true surface's lowest point.
+    assert min(float(np.min(h.vertices[:, 2])) for h in p.obj.hulls) >= low - 1e-7
+
+
+def test_clutter_on_the_goal_is_refused(tmp_path, problem):
+    d = problem.to_dict()
+    g = d["goal_pose"]
+    d["clutter"] = [{"box": [0.02, 0.02, 0.02], "pose": [g[0], g[1], 0.02, 1, 0, 0, 0]}]
+    with pytest.raises(InvalidProblem, match=r"clutter\[0\] overlaps the object's goal pose"):
+        load_problem(_write(tmp_path, d))
+
+
+def test_cli_prints_snap_notes(tmp_path, problem, capsys):
+    from mjx_reorient.cli.main import main
+
+    d = problem.to_dict()
+    d["start_pose"][2] -= 0.0021
+    assert main(["candidates", str(_write(tmp_path, d)), "--m", "1", "--n", "1"]) == 0
+    err = capsys.readouterr().err
+    assert err == (
+        "mjx-reorient candidates: warning: start_pose: snapped 2.1 mm up onto the table\n"
+    )
+
+
+def test_cli_directory_as_mesh(tmp_path, problem, capsys):
+    from mjx_reorient.cli.main import main
+
+    (tmp_path / "mesh.obj").mkdir()
+    d = problem.to_dict()
+    d["object"] = {"mesh": "mesh.obj"}
+    assert main(["scene", str(_write(tmp_path, d)), "--out", str(tmp_path / "s.xml")]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.endswith("mesh.obj: is a directory, not a mesh file") and "\n" not in err

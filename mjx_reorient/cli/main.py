@@ -22,11 +22,19 @@ def _fmt_pose(p) -> str:
     return "[" + ", ".join(f"{v:+.4f}" for v in p) + "]"
 
 
+def print_notes(args, problem) -> None:
+    """Print the corrections loading made (``Problem.notes``: snapped poses) as warnings, one line
+    each on stderr; every command that loads a problem file calls this."""
+    for note in problem.notes:
+        print(f"mjx-reorient {args.command}: warning: {note}", file=sys.stderr)
+
+
 def cmd_scene(args) -> int:
     from mjx_reorient.world.problem import load_problem
     from mjx_reorient.world.scene import write_scene_xml
 
     problem = load_problem(args.problem)
+    print_notes(args, problem)
     out = write_scene_xml(problem, args.out)
     print(f"wrote {out}")
     return 0
@@ -57,6 +65,7 @@ def cmd_candidates(args) -> int:
 
         raise InvalidConfig(f"--m and --n must be >= 1, got m={args.m}, n={args.n}")
     problem = load_problem(args.problem)
+    print_notes(args, problem)
     poses = candidate_poses(
         problem.obj, problem.start_pose, problem.goal_pose, problem.table.height, m=args.m, n=args.n
     )
