@@ -21,7 +21,8 @@ object is reported separately, and each scene's checkers are built before the cl
 ``new_first_ms`` is ``pose_grasps`` stopping at the first usable grasp and ``old_ms`` the old
 filter plus IK to the first usable grasp (every pose); on every ``--time-every``-th pose also
 ``new_ms``, ``pose_grasps`` with the default cap (8 grasps, each IK-checked), and
-``new_free_ms``, the collision filtering alone.
+``new_free_ms``, the collision filtering alone. ``*_cpu_ms`` are the same as process CPU time
+(less inflated than wall time on a loaded machine).
 """
 
 from __future__ import annotations
@@ -123,24 +124,30 @@ def run_pose(problem, obj, pose, cfg, legacy_cfg, timing: bool) -> dict:
     # Each scene's checkers are built once, before the clock starts.
     _ = (new_filter.hand_checker, new_filter.checker, old_filter.checker)
     grasps._scene_checker(problem, obj, legacy_cfg)
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     first = new_filter.grasps_at(pose, max_grasps=1)
-    t_first = time.perf_counter() - t0
+    t_first, c_first = time.perf_counter() - t0, time.process_time() - c0
+    c0 = time.process_time()
     old_ok, t_old = _old_covered(problem, obj, pose, legacy_cfg, old_filter)
+    c_old = time.process_time() - c0
     row = {
         "new": len(first) > 0,
         "old": bool(old_ok),
         "new_first_ms": 1e3 * t_first,
         "old_ms": 1e3 * t_old,
+        "new_first_cpu_ms": 1e3 * c_first,
+        "old_cpu_ms": 1e3 * c_old,
     }
     if timing:
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         new_filter.free(pose)
         row["new_free_ms"] = 1e3 * (time.perf_counter() - t0)
+        row["new_free_cpu_ms"] = 1e3 * (time.process_time() - c0)
         new_filter._ik_cache.clear()
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         row["new_n"] = len(new_filter.grasps_at(pose))
         row["new_ms"] = 1e3 * (time.perf_counter() - t0)
+        row["new_cpu_ms"] = 1e3 * (time.process_time() - c0)
     return row
 
 
@@ -205,7 +212,16 @@ def main() -> None:
         "median_ms": {
             f"{s}_{k}": med(s, k)
             for s in ("empty", "clutter")
-            for k in ("new_ms", "new_first_ms", "new_free_ms", "old_ms")
+            for k in (
+                "new_ms",
+                "new_first_ms",
+                "new_free_ms",
+                "old_ms",
+                "new_cpu_ms",
+                "new_first_cpu_ms",
+                "new_free_cpu_ms",
+                "old_cpu_ms",
+            )
         },
         "object_grasps_median_s": {
             "new": statistics.median(g["new_s"] for g in gen),

@@ -425,3 +425,26 @@ def test_a_planner_plugs_into_pose_grasps():
         grasp_filter.pose_grasps(_problem(obj, pose), obj, pose, planner="graspnet")
     with pytest.raises(InvalidConfig):
         grasp_filter.pose_grasps("scene", obj, pose)
+
+
+def test_graspable_sampler_resamples_until_both_poses_have_a_grasp():
+    from mjx_reorient.errors import InvalidProblem
+    from mjx_reorient.motion import problems
+    from mjx_reorient.world.problem import sample_problem
+
+    raw = sample_problem(1)  # cylinder_02: no usable grasp at its goal
+    assert not problems.graspable(raw)
+    p = problems.sample_graspable_problem(1)
+    again = problems.sample_graspable_problem(1)
+    assert p.object_source != raw.object_source or not np.allclose(p.goal_pose, raw.goal_pose)
+    assert np.array_equal(p.start_pose, again.start_pose)
+    assert np.array_equal(p.goal_pose, again.goal_pose)
+    assert problems.graspable(p)
+    free = problems.sample_graspable_problem(1, problems.GraspableConfig(restricted=False))
+    assert np.array_equal(free.goal_pose, raw.goal_pose)
+    with pytest.raises(InvalidConfig):
+        problems.sample_graspable_problem(-1)
+    with pytest.raises(InvalidProblem):  # one try only, and that problem has no usable grasp
+        problems.sample_graspable_problem(
+            1, problems.GraspableConfig(max_tries=1), object_name="cylinder_02"
+        )
