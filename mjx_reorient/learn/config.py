@@ -298,7 +298,7 @@ def _from_dict(cls, d: dict):
 
 def _small() -> TrainConfig:
     return TrainConfig(
-        pce=PCEConfig(epochs=300, batch=128),
+        pce=PCEConfig(epochs=300, batch=128, encoding="euler"),
         rpp=RPPConfig(
             n_points=256,
             k_neighbors=8,
@@ -324,7 +324,7 @@ def _small() -> TrainConfig:
 
 def _full() -> TrainConfig:
     return TrainConfig(
-        pce=PCEConfig(epochs=1000, batch=256),
+        pce=PCEConfig(epochs=1000, batch=256, encoding="euler"),
         rpp=RPPConfig(n_points=1024),
         dqn=DQNConfig(
             episodes=40000, eps_decay_episodes=30000, replay_size=50000, batch=64, ckpt_every=1000
