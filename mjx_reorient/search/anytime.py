@@ -4,11 +4,14 @@ Order of work, all inside the wall-clock budget ``config.budget`` measured from 
 
 1. *Setup*: the scene's sequencer, the object's grasps, the candidate poses
    (:func:`~mjx_reorient.world.placements.candidate_poses`, goal last) and the RPP's Q-value of
-   each (``model.rpp_q``).
-2. *First pass* (a feasible plan early): candidates in decreasing Q; for each, its single-step
-   grasp pairs (the direct sequence for the goal row) are priced with ONE batched PCE call and the
-   ``tries_per_candidate`` cheapest that no segment is predicted (``>= fail_threshold``) or known
-   to fail are planned for real, then the next candidate. The first feasible plan ends the pass.
+   each (``model.rpp_q``; a model without an RPP: the direct sequence first, then the candidates
+   in their own order).
+2. *First pass* (a feasible plan early): candidates in that order; for each, its single-step
+   grasp pairs (the direct sequence's grasps for the goal row; the grasp table's selection, as
+   ES) are priced with ONE batched PCE call and its ``tries_per_candidate`` cheapest chains not
+   known to fail are planned for real (with ``skip_predicted_failures``, only those with no
+   segment predicted ``>= fail_threshold``), then the next candidate. The first feasible plan
+   ends the pass.
 3. *Improvement*: every chain not yet planned, cheapest estimate first, where a chain's estimate
    is ``10 * sum(m)`` over its segments, ``m`` the real cost of a segment already planned (its
    failure makes the chain infeasible) and the PCE's prediction otherwise. **Pruning rule**: once
@@ -16,14 +19,15 @@ Order of work, all inside the wall-clock budget ``config.budget`` measured from 
    is not planned (the PCE says it will not beat ``C``; real costs of shared segments only sharpen
    the estimate). The search ends when no chain is left or the budget runs out.
 4. *Multi-step* (``max_depth >= 2``): if the first pass found no plan, chains through two (up to
-   ``max_depth``) distinct intermediate candidates are priced and join the improvement queue, so
-   they are planned when the PCE (and the real failures so far) rank them above the remaining
-   single-step chains.
+   ``max_depth``) distinct intermediate candidates (the best ``multi_candidates``) are priced and
+   join the improvement queue, so they are planned when the PCE (and the real failures so far)
+   rank them above the remaining single-step chains.
 
-The budget is checked before every segment that is not planned yet and each OMPL call gets at most
-the remaining time, so the solver overruns it by at most one IK / straight-move computation.
-``KeyboardInterrupt`` (Ctrl-C) ends the search with the best plan so far. Each improvement is
-recorded in the plan's ``anytime`` trace ``[t_s, cost]`` and handed to ``on_improvement(plan)``.
+New work starts only until 95% of the budget: a segment not planned yet, or a grasp step (a pose's
+hand filter, a grasp selection with IK), is not started when less than half its median duration
+remains, and each OMPL call gets at most the remaining time. ``KeyboardInterrupt`` (Ctrl-C) ends
+the search with the best plan so far. Each improvement is recorded in the plan's ``anytime`` trace
+``[t_s, cost]`` and handed to ``on_improvement(plan)``.
 """
 
 from __future__ import annotations
@@ -44,18 +48,6 @@ from mjx_reorient.world.placements import candidate_poses
 from mjx_reorient.world.problem import Problem
 
 __all__ = ["Search", "solve_anytime"]
-
-
-class _TimedSequencer(Sequencer):
-    """A sequencer whose grasp reachability checks (IK, inside the grasp table's selection) stop
-    at the search's deadline, so that set-up work cannot outlast the budget."""
-
-    deadline = float("inf")
-
-    def reachable(self, object_pose, t_grasp):
-        if time.perf_counter() > self.deadline:
-            raise OutOfTime
-        return super().reachable(object_pose, t_grasp)
 
 
 class Search:
@@ -83,8 +75,7 @@ class Search:
                 planner=config.planner, time_limit=config.transit_time_limit, seed=config.seed
             ),
         )
-        self.sq = _TimedSequencer(problem, seq_cfg)
-        self.sq.deadline = self.deadline
+        self.sq = Sequencer(problem, seq_cfg)
         self.table = GraspTable(self.sq, seq_cfg.max_grasp_width)
         self.cands = candidate_poses(
             problem.obj,
@@ -135,7 +126,10 @@ class Search:
             self.mask(a), self.mask(b)  # registers both poses with the table
             self._timed_step()
             t = time.perf_counter()
-            self._shared[key] = list(self.table.top([ka, kb], n)[0])
+            rows, why = self.table.top([ka, kb], n, self.deadline)
+            if why == "out_of_time":
+                raise OutOfTime
+            self._shared[key] = list(rows)
             self._step_times.append(time.perf_counter() - t)
         return self._shared[key]
 
@@ -317,7 +311,9 @@ def solve_anytime(
             own = own_of[int(k)]
             for _ in range(pc.tries_per_candidate):
                 est, maybe = s.book.estimates(fail)
-                ok = own[~s.tried[own] & maybe[own]]
+                ok = own[~s.tried[own] & np.isfinite(est[own])]
+                if pc.skip_predicted_failures:
+                    ok = ok[maybe[ok]]
                 if not len(ok):
                     break
                 if s.try_chain(int(ok[np.argmin(est[ok])])):

@@ -39,8 +39,11 @@ class PriorityConfig:
     tries_per_candidate: int = 2
     """Anytime, first pass: real plans tried per candidate (in Q order) before the next."""
     fail_threshold: float | None = None
-    """A segment predicted at or above this ``m`` counts as predicted to fail (first pass);
-    None: the model's ``feasible_threshold`` (15 if it has none)."""
+    """A segment predicted at or above this ``m`` counts as predicted to fail; None: the
+    model's ``feasible_threshold`` (15 if it has none)."""
+    skip_predicted_failures: bool = False
+    """First pass: skip the chains with a segment predicted to fail (else they are only tried
+    after the candidate's cheaper ones; a PCE trained on other queries may be pessimistic)."""
     prune_slack: float = 0.1
     """After the first plan, a chain is pruned when its estimate (real ``m`` of its planned
     segments plus the PCE's ``m`` of the rest, times 10) is at least ``(1 + prune_slack)``
