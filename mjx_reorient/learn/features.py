@@ -84,12 +84,15 @@ class ProblemClouds:
         return self.candidates[-1]
 
 
-def _clutter_mesh(c) -> trimesh.Trimesh:
+def _clutter_points(c, n: int, seed: int) -> np.ndarray:
+    """(n, 3) surface points of a clutter item in the world (sampled in its own frame)."""
     if c.half_size is not None:
         mesh = trimesh.creation.box(extents=2.0 * np.asarray(c.half_size))
     else:
         mesh = c.obj.mesh
-    return mesh.copy().apply_transform(pose_to_matrix(c.pose))
+    pts, _ = trimesh.sample.sample_surface(mesh, n, seed=seed)
+    t = pose_to_matrix(c.pose)
+    return np.asarray(pts) @ t[:3, :3].T + t[:3, 3]
 
 
 class SceneSampler:
@@ -116,10 +119,7 @@ class SceneSampler:
         xy = rng.uniform(lo, hi, size=(config.n_pool_table, 2))
         pool = [np.column_stack([xy, np.full(len(xy), tab.height)])]
         for c in problem.clutter:
-            p, _ = trimesh.sample.sample_surface(
-                _clutter_mesh(c), config.n_pool_clutter, seed=int(rng.integers(2**31))
-            )
-            pool.append(np.asarray(p, dtype=float))
+            pool.append(_clutter_points(c, config.n_pool_clutter, int(rng.integers(2**31))))
         self.pool = np.concatenate(pool)
 
     def cloud(self, pose: np.ndarray, index: int = 0) -> np.ndarray:
@@ -202,7 +202,9 @@ def group_indices(clouds: np.ndarray, n_groups, k: int) -> tuple[np.ndarray, ...
                 f"n_groups {tuple(n_groups)} and k={k} do not fit clouds of {xyz.shape[1]} points"
             )
         pts = xyz[:, :n_prev]
-        d2 = np.sum((pts[:, :s, None, :] - pts[:, None, :, :]) ** 2, axis=-1)  # (B, s, n_prev)
+        sq = np.einsum("bnc,bnc->bn", pts, pts)
+        # squared distances (B, s, n_prev) by |a|^2 + |b|^2 - 2 a.b (one batched matmul)
+        d2 = sq[:, :s, None] + sq[:, None, :] - 2.0 * pts[:, :s] @ pts.transpose(0, 2, 1)
         out.append(np.argpartition(d2, k - 1, axis=-1)[..., :k].astype(np.int32))
         n_prev = s
     return tuple(out)

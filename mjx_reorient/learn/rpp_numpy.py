@@ -70,8 +70,9 @@ class RPPForward:
 
     def _ln(self, name, x):
         mu = x.mean(-1, keepdims=True)
-        var = ((x - mu) ** 2).mean(-1, keepdims=True)
-        return (x - mu) / np.sqrt(var + _LN_EPS) * self.w[f"{name}/scale"] + self.w[f"{name}/bias"]
+        xc = x - mu
+        var = np.einsum("...c,...c->...", xc, xc)[..., None] / x.shape[-1]
+        return xc * (self.w[f"{name}/scale"] / np.sqrt(var + _LN_EPS)) + self.w[f"{name}/bias"]
 
     def encode(self, clouds: np.ndarray, groups) -> np.ndarray:
         """NE features (B, S2, D) of clouds (B, P, 4) with their kNN ``groups``."""
