@@ -492,8 +492,9 @@ class _Labeller:
             t0 = time.perf_counter()
             self.scene_set = SceneSet(cfg.scene_seeds, _object_names(cfg.objects), cfg.n_clutter)
             self.segments = SegmentLabeller(
-                self.scene_set, SequenceConfig(), cfg.planner, cfg.ik_seeds, cfg.seed
+                self.scene_set, SequenceConfig(), cfg.planner, cfg.ik_seeds, cfg.seed, backend
             )
+            self.counts = self.segments.counts
             import jax
 
             self.devices = jax.local_devices(backend="cpu")[:1]
@@ -672,6 +673,9 @@ def _labeller(cfg: LabelConfig, backend: str, devices: int | None = None) -> _La
     lab.cfg = cfg  # chunk_size may differ; it is not part of the fingerprint
     lab.timing = dict.fromkeys(lab.timing, 0.0)
     lab.counts = dict.fromkeys(lab.counts, 0)
+    if cfg.queries == "solver":  # the segment labeller's own counters, reset in place
+        lab.segments.counts.update(dict.fromkeys(lab.segments.counts, 0))
+        lab.counts = lab.segments.counts
     return lab
 
 

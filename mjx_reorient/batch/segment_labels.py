@@ -19,8 +19,11 @@ piece, but for a whole chunk of queries at once:
 4. *Cost*: ``costs.segment_cost`` of the pieces, the sequencer's own function; ``FAIL_COST`` when
    an IK, straight piece or transit fails (``stage`` tells which).
 
-The collision checker is MuJoCo C (``CollisionChecker``, the sequencer's padding) on every
-backend, so the labels equal in distribution what the sequencer charges.
+IK solutions and straight pieces are checked by MuJoCo C (``CollisionChecker``, the sequencer's
+4 mm padding) on every backend. The transits are planned on MuJoCo C (backend ``"cpu"``) or on the
+GPU sphere kernel (``"gpu"``: one kernel per scene and resting pose, stacked, at the kernel's 2 mm
+padding), whose paths MuJoCo C audits on a random sample of ``audit`` paths a run
+(``validation.audit_paths``: exact geometry, 0.005 rad; ``counts["audit_invalid"]``).
 """
 
 from __future__ import annotations
@@ -93,7 +96,16 @@ class SegmentLabeller:
         seed: the run's seed (IK starts, planner keys).
     """
 
-    def __init__(self, scenes: SceneSet, seq, planner_config, ik_seeds: int, seed: int):
+    def __init__(
+        self,
+        scenes: SceneSet,
+        seq,
+        planner_config,
+        ik_seeds: int,
+        seed: int,
+        backend: str = "cpu",
+        audit: int = 2000,
+    ):
         import jax
 
         from mjx_reorient.batch.backends import mujoco_check_fn
@@ -115,8 +127,14 @@ class SegmentLabeller:
                 ck.set_object_pose(pose)
                 self.ck_index[(s, p)] = len(self.checkers)
                 self.checkers.append(ck)
-        cpu = jax.local_devices(backend="cpu")[0]
-        self.planner = BatchedPlanner(mujoco_check_fn(self.checkers), planner_config, device=cpu)
+        self.backend = backend
+        self.audit = int(audit)
+        if backend == "cpu":
+            cpu = jax.local_devices(backend="cpu")[0]
+            check = mujoco_check_fn(self.checkers)
+            self.planner = BatchedPlanner(check, planner_config, device=cpu)
+        else:
+            self.planner = BatchedPlanner(self._kernel_check_fn(), planner_config)
         self.arm = ik_jax.make_arm_chain()
         self.ik_cfg = ik_jax.JaxIKConfig(
             max_iters=seq.ik.max_iters, pos_tol=seq.ik.pos_tol, rot_tol=seq.ik.rot_tol
@@ -126,7 +144,29 @@ class SegmentLabeller:
         self._straight = jax.jit(
             ik_jax.straight, static_argnames=("k_max", "max_joint_jump", "cfg")
         )
-        self.timing = dict(ik_s=0.0, pieces_s=0.0, plan_s=0.0, compile_s=0.0)
+        self.timing = dict(ik_s=0.0, pieces_s=0.0, plan_s=0.0, compile_s=0.0, audit_s=0.0)
+        self.counts = dict(transits=0, audited=0, audit_invalid=0)
+        self._audit_rng = np.random.default_rng([self.seed, 10])
+
+    def _kernel_check_fn(self):
+        """The GPU backend: one sphere kernel per (scene, resting pose), one padded size,
+        stacked (query ``scene_id`` = the checker index of the CPU backend)."""
+        from mjx_reorient.batch import collision_mjx
+        from mjx_reorient.batch.backends import kernel_check_fn
+        from mjx_reorient.world.scene import Scene
+
+        scenes = [Scene(sc.problem) for sc in self.scenes.scenes]
+        first = [collision_mjx.make_sphere_kernel(s) for s in scenes]
+        sizes = collision_mjx.KernelSizes.covering(first)
+        kern = [collision_mjx.make_sphere_kernel(s, sizes=sizes) for s in scenes]
+        per = [
+            collision_mjx.set_object_pose(kern[s], pose)
+            for s, sc in enumerate(self.scenes.scenes)
+            for pose in sc.poses
+        ]
+        return kernel_check_fn(
+            collision_mjx.check_config, collision_mjx.stack_kernels(per), robot.FINGER_MAX
+        )
 
     # ------------------------------------------------------------------ states
 
@@ -337,6 +377,9 @@ class SegmentLabeller:
             self.timing["compile_s"] += res.timing.get("compile_s", 0.0)
             for j, r in enumerate(rr):
                 transit[r] = res.path(j) if res.success[j] else None
+            self.counts["transits"] += len(rr)
+            if self.backend != "cpu":
+                _audit(self, res, ck, carrying, attach, finger)
         fail(np.array([r for r, p in transit.items() if p is None], int), "transit")
 
         # 5. the sequencer's cost of the pieces.
@@ -368,6 +411,31 @@ class SegmentLabeller:
             "q_start": q_start,
             "q_goal": q_goal,
         }
+
+
+def _audit(lab: SegmentLabeller, res, ck, carrying, attach, finger) -> None:
+    """``validation.audit_paths`` (MuJoCo C, exact geometry) of a random sample of the kernel's
+    transit paths, ``lab.audit`` a run in all, spread over its chunks (counts ``audited``,
+    ``audit_invalid``)."""
+    from mjx_reorient.batch.validation import audit_paths
+
+    left = lab.audit - lab.counts["audited"]
+    if left <= 0:
+        return
+    t0 = time.perf_counter()
+    rep = audit_paths(
+        res,
+        lab.checkers,
+        n=left,
+        seed=int(lab._audit_rng.integers(2**31)),
+        scene_id=ck,
+        attach_T=attach,
+        carrying=carrying,
+        finger=finger,
+    )
+    lab.counts["audited"] += rep.n_audited
+    lab.counts["audit_invalid"] += rep.n_invalid
+    lab.timing["audit_s"] += time.perf_counter() - t0
 
 
 def _fk(lab: SegmentLabeller, qs: np.ndarray) -> np.ndarray:
