@@ -242,6 +242,9 @@ def main() -> None:
         "--labels-run", type=int, default=0, help="also time generate_labels on this many samples"
     )
     ap.add_argument("--repeats", type=int, default=3, help="timed GPU runs (median reported)")
+    ap.add_argument(
+        "--cpu-baseline", action="store_true", help="also run the CPU backend uncompacted"
+    )
     ap.add_argument("--audit", type=int, default=2000, help="GPU paths audited by MuJoCo C")
     ap.add_argument(
         "--stack-scenes", type=int, default=0, help="check a stacked kernel of this many scenes"
@@ -292,12 +295,32 @@ def main() -> None:
         checker.reset_stats()
         res, row = run_batched(planner, qs[: args.n_cpu], qg[: args.n_cpu], warmup=False)
         row["checks_per_label"] = checker.stats.n_checks / args.n_cpu
+        row["slot_batches"] = planner.last_slot_batches
+        if args.cpu_baseline:
+            base = bp.BatchedPlanner(
+                bp.mujoco_check_fn(checker),
+                replace(pcfg, batch_size=args.batch_cpu, compact_min=0),
+                device=jax.devices("cpu")[0],
+            )
+            res0, row0 = run_batched(base, qs[: args.n_cpu], qg[: args.n_cpu], warmup=False)
+            row0["speedup_vs_ompl"] = row0["labels_per_s"] / ompl["labels_per_s"]
+            report["batched_cpu_uncompacted"] = row0
+            row["same_as_uncompacted"] = {
+                k: bool(np.array_equal(getattr(res, k), getattr(res0, k)))
+                for k in ("success", "status", "iterations", "lengths", "cost")
+            }
+            print(f"batched CPU, no compaction: {row0['labels_per_s']:.1f} labels/s, "
+                  f"timing {row0['timing']}", flush=True)  # fmt: skip
+        row["audit"] = bp.audit_paths(res, checker, n=args.audit, seed=1).to_dict()
+        row["audit"]["invalid"] = row["audit"]["invalid"][:20]
         row["dense_valid"] = dense_fraction(dense_checkers, res, args.dense_limit)
         row["speedup_vs_ompl"] = row["labels_per_s"] / ompl["labels_per_s"]
         report["batched_cpu"] = row
         main_res, main_n = res, args.n_cpu
         print(f"batched CPU: {row['labels_per_s']:.1f} labels/s ({row['speedup_vs_ompl']:.1f}x OMPL), "
-              f"compile {row['compile_s']:.1f} s, dense valid {row['dense_valid']}", flush=True)  # fmt: skip
+              f"compile {row['compile_s']:.1f} s, dense valid {row['dense_valid']}, "
+              f"timing {row['timing']}, slots {row['slot_batches']}, "
+              f"same {row.get('same_as_uncompacted')}, audit {row['audit']}", flush=True)  # fmt: skip
 
     if args.gpu:
         from mjx_reorient.batch import collision_mjx
