@@ -111,6 +111,16 @@ def test_static_stability():
     assert is_statically_stable(obj, on_side)
 
 
+def test_candidates_stay_put_in_simulation_sample():
+    """Every non-goal candidate of every 6th library object, released 1 deg off, settles."""
+    from mjx_reorient.world.objects import library_names
+
+    result = measure_stability(library_names()[::6], duration=1.0)
+    assert result["total"] > 14 * 6
+    assert result["fraction"] >= 0.95, result["failures"][:20]
+
+
+@pytest.mark.slow
 def test_candidates_stay_put_in_simulation(capsys):
     """Every non-goal candidate of the whole library, released 1 deg off, settles in place."""
     result = measure_stability(duration=1.0)

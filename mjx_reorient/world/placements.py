@@ -1,8 +1,10 @@
 """Reorientation pose candidates: stable placements of an object on the table (the paper's RPG).
 
 Stable placements come from :func:`trimesh.poses.compute_stable_poses`, the probability that the
-centre of mass falls onto each face of the convex hull, computed on the hull of the object's
-collision pieces (what the simulator touches). Placements that are the same up to a symmetry of
+centre of mass falls onto each face of the convex hull, computed on the hull of the object's true
+surface (``ObjectModel.support``): a rigid body rests on its convex hull, and every collision
+piece (a CoACD piece of a user mesh included) lies inside that hull, so a concave object's
+cavities change nothing here. Placements that are the same up to a symmetry of
 the object (e.g. the side facets of a polygonal cylinder) are merged, and unlikely or barely stable
 ones dropped. :func:`candidate_poses` samples ``m`` of them, rotates each about the vertical by
 ``n`` equally spaced angles at the start's (x, y), and appends the goal pose.
