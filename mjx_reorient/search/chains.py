@@ -44,10 +44,11 @@ class PriorityConfig:
     skip_predicted_failures: bool = False
     """First pass: skip the chains with a segment predicted to fail (else they are only tried
     after the candidate's cheaper ones; a PCE trained on other queries may be pessimistic)."""
-    prune_slack: float = 0.1
+    prune_slack: float = 1.0
     """After the first plan, a chain is pruned when its estimate (real ``m`` of its planned
     segments plus the PCE's ``m`` of the rest, times 10) is at least ``(1 + prune_slack)``
-    times the best real cost: it is not expected to beat it."""
+    times the best real cost: it is not expected to beat it. 1.0 (twice the best) because the
+    PCE's errors are large: with 0.1 the runs of BENCHMARKS.md stopped 20-30% above ES's cost."""
     max_depth: int = 2
     """Most intermediate poses of a chain (1 = the paper; 2 = two placements)."""
     multi_grasps: int = 3
