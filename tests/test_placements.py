@@ -144,3 +144,29 @@ def test_all_placements_stay_put_harder(capsys):
             f" ({100 * result['fraction']:.1f}%) [{result['seconds']:.1f} s]"
         )
     assert result["fraction"] >= 0.95, result["failures"][:20]
+
+
+def test_decomposed_user_mesh_rests_on_its_true_surface(tmp_path, monkeypatch):
+    """A cup's CoACD pieces leave its stable placements on the true surface's hull: upright and
+    upside down among them, every candidate's lowest true vertex on the table, no piece below."""
+    import trimesh
+
+    from mjx_reorient.world.decomposition import DecompositionConfig
+    from mjx_reorient.world.objects import load_mesh_object
+
+    monkeypatch.setenv("MJX_REORIENT_CACHE", str(tmp_path / "cache"))
+    profile = np.array([[0, 0], [0.03, 0], [0.03, 0.06], [0.025, 0.06], [0.025, 0.006], [0, 0.006]])
+    trimesh.creation.revolve(profile, sections=12).export(tmp_path / "cup.stl")
+    fast = DecompositionConfig(resolution=300, mcts_iterations=20, mcts_nodes=10, threshold=0.1)
+    obj = load_mesh_object(tmp_path / "cup.stl", decomposition=fast)
+    assert len(obj.hulls) > 1
+    sp = stable_placements(obj)
+    ups = sp.rotations[:, 2, 2]  # world z of the cup's axis
+    assert ups.max() > 0.99 and ups.min() < -0.99
+    cs = candidate_set(obj, START, GOAL, m=5, n=2)
+    for pose in cs.poses[~cs.is_goal]:
+        t = pose_to_matrix(pose)
+        true_low = (np.asarray(obj.mesh.vertices) @ t[:3, :3].T + t[:3, 3])[:, 2].min()
+        assert abs(true_low) < 1e-9
+        assert (obj.hull_vertices @ t[:3, :3].T + t[:3, 3])[:, 2].min() >= -1e-7
+        assert check_resting(obj, pose) is None
