@@ -16,8 +16,10 @@ Per problem ES solved, with the RPP's order of the same candidates by Q-value:
 * ``rank_best``: 1-based rank of ES's cheapest pose in the RPP's order (``top3``: rank <= 3);
 * ``cost_ratio``: ES's real cost at the RPP's first ES-feasible choice over ES's best cost.
 
-Baselines on the same problems: a uniformly random order (expected values) and ES's own order
-(the direct goal placement first, then the candidates as generated).
+Baselines on the same problems: a uniformly random order (expected values), ES's own order
+(the direct goal placement first, then the candidates as generated), and ``pce_exhaustive``: the
+candidates sorted by the stage II pseudo reward of the model's PCE over all grasp pairs (what the
+RPP was trained to predict, at the price of the grasp filtering and a PCE call per pair).
 """
 
 from __future__ import annotations
@@ -103,6 +105,21 @@ def _random_baseline(costs: list) -> dict:
     }
 
 
+def _pce_order(model, rec: dict, k: int) -> np.ndarray:
+    """Candidates by the PCE's own pseudo reward (what stage II taught the RPP), best first."""
+    from mjx_reorient.learn.episodes import build_entry, pseudo_reward, segment_inputs
+
+    c = rec["config"]
+    e = build_entry(rec["seed"], rec["split"], c["m"], c["n"], c["max_grasps"], cand_seed=c["seed"])
+    if not len(e.pair_cand):
+        return np.array([k - 1] + list(range(k - 1)))
+    m = model.pce(segment_inputs(e, model.encoding))
+    thr = float(model.meta["networks"]["pce"].get("feasible_threshold", 15.0))
+    r = pseudo_reward(e, m, thr)
+    r = np.concatenate([r[: k - 1], r[-1:]])  # drop the padding rows
+    return np.argsort(-np.nan_to_num(r, nan=-np.inf), kind="stable")
+
+
 def run_eval(args) -> None:
     from mjx_reorient.learn.episodes import pool_problem
     from mjx_reorient.learn.infer import load_model
@@ -129,10 +146,11 @@ def run_eval(args) -> None:
         es_order = np.array([k - 1] + list(range(k - 1)))
         es = _metrics(es_order, costs)
         rnd = _random_baseline(costs)
+        pce = _metrics(_pce_order(model, rec, k), costs)
         row = {"seed": rec["seed"], "object": rec["object"].get("library", ""), "k": k}
         row["n_feasible"] = sum(v is not None for v in costs)
         row["all_done"] = all(rec["candidate_done"])
-        for name, m in (("rpp", rpp), ("goal_first", es), ("random", rnd)):
+        for name, m in (("rpp", rpp), ("pce_exhaustive", pce), ("goal_first", es), ("random", rnd)):
             row.update({f"{name}_{key}": v for key, v in m.items()})
         rows.append(row)
     if not rows:
@@ -144,7 +162,7 @@ def run_eval(args) -> None:
         w.writeheader()
         w.writerows(rows)
     summary = {"n_problems": len(rows), "ms_per_problem_median": 1e3 * float(np.median(times))}
-    for name in ("rpp", "goal_first", "random"):
+    for name in ("rpp", "pce_exhaustive", "goal_first", "random"):
         summary[name] = {
             "first_feasible": float(np.mean([r[f"{name}_first_feasible"] for r in rows])),
             "top3": float(np.mean([r[f"{name}_top3"] for r in rows])),

@@ -128,11 +128,16 @@ def build_entry(
     cloud: CloudConfig | None = None,
     n_groups: tuple = (128, 64),
     k_neighbors: int = 16,
+    cand_seed: int | None = None,
 ) -> Entry:
-    """Candidates, clouds, grasps and segment poses of problem ``seed`` (host side, CPU)."""
+    """Candidates, clouds, grasps and segment poses of problem ``seed`` (host side, CPU).
+
+    ``cand_seed`` seeds the choice of the ``m`` normals (default ``seed``; the solvers use 0).
+    """
     prob = pool_problem(seed, split)
+    cs = seed if cand_seed is None else cand_seed
     cands, valid = _pad_candidates(
-        candidate_poses(prob.obj, prob.start_pose, prob.goal_pose, prob.table.height, m, n, seed),
+        candidate_poses(prob.obj, prob.start_pose, prob.goal_pose, prob.table.height, m, n, cs),
         m * n + 1,
     )
     pc_ = problem_clouds(prob, cands, cloud or CloudConfig(), seed)
