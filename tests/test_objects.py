@@ -192,7 +192,7 @@ def test_detailed_mesh_loads_quickly(tmp_path):
     t0 = time.perf_counter()
     obj = load_mesh_object(path)
     _check_loaded(obj)
-    assert time.perf_counter() - t0 < 30.0
+    assert time.perf_counter() - t0 < 45.0  # ~13 s idle; qhull of 163k points all on the hull
     assert len(obj.mesh.faces) > 200_000
 
 
@@ -345,13 +345,15 @@ def test_cup_cavity_is_free_space(tmp_path, cache):
 
 
 def test_decomposition_cached_and_deterministic(cache):
-    cup = _cup(sections=12)
+    cup = _cup(sections=8)
+    t0 = time.perf_counter()
     first, hit = decompose(cup, FAST)
+    cold = time.perf_counter() - t0
     assert not hit
     assert len(list((cache / "coacd").glob("*.npz"))) == 1
     t0 = time.perf_counter()
     again, hit = decompose(cup, FAST)
-    assert hit and time.perf_counter() - t0 < 0.5
+    assert hit and time.perf_counter() - t0 < cold / 3
     fresh, hit = decompose(cup, FAST, use_cache=False)  # same seed, computed anew
     assert not hit
     for pieces in (again, fresh):
