@@ -117,7 +117,8 @@ class StageLogger:
             csv.DictWriter(f, self._fields).writerow({k: _fmt(row.get(k)) for k in self._fields})
         if self._tb is not None:
             for k, v in metrics.items():
-                self._tb.add_scalar(k, float(v), int(step), walltime=None)
+                if math.isfinite(float(v)):  # NaN = "not measured at this step" (empty in CSV)
+                    self._tb.add_scalar(k, float(v), int(step), walltime=None)
 
     def close(self) -> None:
         if self._tb is not None:
