@@ -121,3 +121,25 @@ def test_epsilon_schedule():
     assert epsilon(0, 0.5, 0.1, 100) == pytest.approx(0.5)
     assert epsilon(50, 0.5, 0.1, 100) == pytest.approx(0.3)
     assert epsilon(1000, 0.5, 0.1, 100) == pytest.approx(0.1)
+
+
+def test_reward_and_best_pairs():
+    """The reward ranks cheap successes above dear ones above failures; the pair minimum is per
+    candidate over the summed segment costs, a segment at the threshold fails the pair."""
+    from mjx_reorient.learn.episodes import best_pairs, pseudo_reward, reward
+
+    r = reward([True, True, False], [150.0, 400.0, 0.0])
+    assert r[0] > r[1] > r[2]
+    assert r[0] == pytest.approx(5 + 2 - 1.5) and r[2] == pytest.approx(5 - 8)
+    # candidates 0, 1 and the goal (2); segment costs m by row
+    seg = np.array([3.0, 4.0, 5.0, 6.0, 16.0, 2.0, 2.5])
+    entry = SimpleNamespace(
+        valid=np.array([True, True, True]),
+        pair_cand=np.array([0, 0, 1, 2]),
+        pair_segs=np.array([[0, 1, 2, 3], [0, 4, 2, 3], [0, 1, 4, 3], [5, 6, -1, -1]]),
+    )
+    m_star, ok, pair, _ = best_pairs(entry, seg, fail_threshold=15.0)
+    np.testing.assert_allclose(m_star, [18.0, 29.0, 4.5])
+    assert list(ok) == [True, False, True] and list(pair) == [0, 2, 3]
+    pr = pseudo_reward(entry, seg, 15.0)
+    assert np.argmax(pr) == 2 and pr[1] == pytest.approx(-3.0)
