@@ -4,6 +4,8 @@
     python experiments/rpp_vs_es.py es --seeds 900000:900030 --budget 90 --out out/es_reference
     # 2. the RPP of an exported model against it
     python experiments/rpp_vs_es.py eval runs/NAME/model --ref out/es_reference --csv out/rpp_vs_es.csv
+    # 3. time of the RPP's numpy forward per problem (31 candidates)
+    python experiments/rpp_vs_es.py speed runs/NAME/model
 
 Held-out problems are ``learn.episodes.pool_problem(seed, split)`` at seeds the training pool
 never uses (the pool uses ``cfg.seed * 1_000_003 + i``). ES (``search.solvers.solve_es``) records
@@ -174,6 +176,52 @@ def run_eval(args) -> None:
     print(text)
 
 
+def run_speed(args) -> None:
+    """Median wall and CPU time of ``model.rpp_q`` (clouds + numpy network) on problems with a
+    full candidate set (m * n + 1 poses)."""
+    import resource
+
+    from mjx_reorient.learn.episodes import pool_problem
+    from mjx_reorient.learn.features import group_indices, problem_clouds
+    from mjx_reorient.learn.infer import load_model
+    from mjx_reorient.world.placements import candidate_poses
+
+    def cpu():
+        r = resource.getrusage(resource.RUSAGE_SELF)
+        return r.ru_utime + r.ru_stime
+
+    model = load_model(args.model)
+    res = {"total": [], "clouds": [], "network": []}
+    cpu_total = []
+    seed, n_probs = 900000, 0
+    while n_probs < args.n_problems:
+        prob = pool_problem(seed)
+        seed += 1
+        cands = candidate_poses(prob.obj, prob.start_pose, prob.goal_pose, 0.0, 5, 6, 0)
+        if len(cands) != 31:
+            continue
+        n_probs += 1
+        model.rpp_q(prob, cands)  # warm-up (the first call also loads the numpy network)
+        fwd = model._rpp
+        for _ in range(args.repeats):
+            t0, c0 = time.perf_counter(), cpu()
+            model.rpp_q(prob, cands)
+            res["total"].append(time.perf_counter() - t0)
+            cpu_total.append(cpu() - c0)
+            t0 = time.perf_counter()
+            pc = problem_clouds(prob, cands, fwd.cloud, 0)
+            clouds = np.concatenate([pc.init[None], pc.candidates])
+            groups = group_indices(clouds, fwd.net["n_groups"], int(fwd.net["k_neighbors"]))
+            res["clouds"].append(time.perf_counter() - t0)
+            t0 = time.perf_counter()
+            fwd.q_clouds(clouds, groups)
+            res["network"].append(time.perf_counter() - t0)
+    out = {f"{k}_ms_median": 1e3 * float(np.median(v)) for k, v in res.items()}
+    out["total_cpu_ms_median"] = 1e3 * float(np.median(cpu_total))
+    out.update(n_problems=n_probs, repeats=args.repeats, n_candidates=31)
+    print(json.dumps(out, indent=1))
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     sub = ap.add_subparsers(dest="cmd", required=True)
@@ -189,8 +237,12 @@ def main() -> None:
     b.add_argument("model")
     b.add_argument("--ref", default="out/es_reference")
     b.add_argument("--csv", default="out/rpp_vs_es.csv")
+    c = sub.add_parser("speed", help="ms per problem of the model's RPP (31 candidates)")
+    c.add_argument("model")
+    c.add_argument("--n-problems", type=int, default=5)
+    c.add_argument("--repeats", type=int, default=5)
     args = ap.parse_args()
-    run_es(args) if args.cmd == "es" else run_eval(args)
+    {"es": run_es, "eval": run_eval, "speed": run_speed}[args.cmd](args)
 
 
 if __name__ == "__main__":
