@@ -327,7 +327,12 @@ def _full() -> TrainConfig:
         pce=PCEConfig(epochs=1000, batch=256, encoding="euler"),
         rpp=RPPConfig(n_points=1024),
         dqn=DQNConfig(
-            episodes=40000, eps_decay_episodes=30000, replay_size=50000, batch=64, ckpt_every=1000
+            episodes=40000,
+            eps_decay_episodes=30000,
+            replay_size=50000,
+            batch=64,
+            ckpt_every=1000,
+            n_problems=1000,
         ),
         refine=RefineConfig(episodes=500, ckpt_every=25),
         preset="full",
