@@ -79,6 +79,22 @@ _ACT = {
 }
 
 
+_ONE_THREAD_ROWS = 512
+"""Batches of at least this many rows run with one BLAS thread: OpenBLAS splits such small GEMMs
+over all cores, which on a loaded CPU made a 2,500-row call 40-60 us per row instead of 0.2 us
+(BENCHMARKS.md); below it the limit's own cost (~20 us a call) would dominate."""
+
+_CONTROLLER = []
+
+
+def _blas_one_thread():
+    from threadpoolctl import ThreadpoolController
+
+    if not _CONTROLLER:
+        _CONTROLLER.append(ThreadpoolController())
+    return _CONTROLLER[0].limit(limits=1, user_api="blas")
+
+
 class PCEForward:
     """The PCE MLP in numpy, standardisation folded into the first and last layers."""
 
@@ -103,6 +119,12 @@ class PCEForward:
             raise InvalidModel(
                 f"PCE input has shape {h.shape}; this model expects (N, {self.in_dim})"
             )
+        if len(h) >= _ONE_THREAD_ROWS:
+            with _blas_one_thread():
+                return self._forward(h)
+        return self._forward(h)
+
+    def _forward(self, h: np.ndarray) -> np.ndarray:
         last = len(self.kernels) - 1
         for i, (k, b) in enumerate(zip(self.kernels, self.biases, strict=True)):
             h = h @ k
