@@ -41,13 +41,16 @@ def cmd_solve_batch(args) -> int:
     return 0 if n_ok == len(rows) else 3
 
 
-def add_solver_args(p, default_solver: str = "anytime") -> None:
-    """The solver options shared by ``solve`` and ``solve-batch``."""
+def add_solver_args(p) -> None:
+    """The solver options of ``solve-batch``."""
+    from mjx_reorient.search.model import default_solver
+
     p.add_argument(
         "--solver",
-        default=default_solver,
-        help="anytime (learned prioritized search, default), esce (PCE-priced exhaustive), "
-        "es (exhaustive, real planning)",
+        default=default_solver(),
+        help="anytime (learned prioritized search; the default once models/default/ holds a "
+        "model), esce (PCE-priced exhaustive), es (exhaustive, real planning; the default "
+        "without a model)",
     )
     p.add_argument("--budget", type=float, default=60.0, help="time budget in seconds")
     p.add_argument("--max-grasps", type=int, default=6, help="grasps tried per object pose (ES)")

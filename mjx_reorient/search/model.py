@@ -10,7 +10,7 @@ from pathlib import Path
 
 from mjx_reorient.errors import InvalidModel
 
-__all__ = ["DEFAULT_MODEL_DIR", "get_model", "solver_model"]
+__all__ = ["DEFAULT_MODEL_DIR", "default_solver", "get_model", "solver_model"]
 
 DEFAULT_MODEL_DIR = Path(__file__).resolve().parents[2] / "models" / "default"
 """The shipped model (``model.json`` + ``weights.npz``) of the repository."""
@@ -41,3 +41,9 @@ def solver_model(solver: str, model=None):
     from mjx_reorient.search.solvers import LEARNED
 
     return get_model(model) if solver in LEARNED else None
+
+
+def default_solver() -> str:
+    """The CLI's default ``--solver``: ``anytime`` once a model is shipped in
+    :data:`DEFAULT_MODEL_DIR` (it has a ``model.json``), else ``es`` (needs no model)."""
+    return "anytime" if (DEFAULT_MODEL_DIR / "model.json").is_file() else "es"
