@@ -456,7 +456,9 @@ def train_pce(cfg: PCEConfig, data: PCEData, seed: int, run=None, stage: str = "
         if done % cfg.log_every == 0 or done == cfg.epochs:
             train_loss, val = float(tl), float(vl)
             if log is not None:
-                log.log(done, train_mse=train_loss, val_mse=val, best_val_mse=float(state.best_val))
+                log.log(
+                    done, train_loss=train_loss, val_loss=val, best_val_loss=float(state.best_val)
+                )
         if run is not None and (done % cfg.ckpt_every == 0 or done == cfg.epochs):
             run.checkpointer.save(stage, done, state, net_cfg, extra={"encoding": encoding})
         if run is not None:
