@@ -190,29 +190,44 @@ class SegmentLabeller:
     # ------------------------------------------------------------------ batched IK
 
     def _ik(self, targets, q_init, ids, states) -> tuple[np.ndarray, np.ndarray]:
-        """Collision-free IK of targets (M, 4, 4); ``states[k]`` sets the checker state of row
-        k (a callable returning the scene id). Returns (found (M,), q (M, 7))."""
+        """Collision-free IK of targets (M, 4, 4); row k is checked in checker state
+        ``states[k]``. The first start (``q_init``) is tried for every row, the random starts
+        only for the rows it leaves unsolved: the same answer as all starts at once (the first
+        valid start wins), at a fraction of the work. Returns (found (M,), q (M, 7))."""
         m = len(targets)
-        if m == 0:
-            return np.zeros(0, bool), np.zeros((0, 7))
+        found = np.zeros(m, bool)
+        q_out = np.full((m, 7), np.nan)
+        rows = np.arange(m)
+        for n_seeds in (0, self.ik_seeds) if self.ik_seeds else (0,):
+            if not len(rows):
+                break
+            q, ok = self._solve_rows(targets[rows], q_init[rows], ids[rows], n_seeds)
+            if n_seeds:
+                ok[:, 0] = False  # tried in the first round
+            for key, idx in _groups([states[r] for r in rows]):
+                r, c = np.nonzero(ok[idx])
+                if len(r):
+                    ck = self._checker(key)
+                    ok[idx[r], c] = ck.is_valid_batch(q[idx[r], c])
+                    self._done(key, ck)
+            f, qf = ik_jax.first_valid(q, ok)
+            found[rows[f]] = True
+            q_out[rows[f]] = qf[f]
+            rows = rows[~f]
+        return found, q_out
+
+    def _solve_rows(self, targets, q_init, ids, n_seeds):
+        """``ik_jax.solve`` padded to a bucket size: (q (M, S, 7), converged (M, S))."""
         t0 = time.perf_counter()
+        m = len(targets)
         b = _bucket(m)
         tp = np.concatenate([targets, np.tile(np.eye(4), (b - m, 1, 1))])
         qp = np.concatenate([q_init, np.tile(robot.HOME_Q, (b - m, 1))])
         ip = np.concatenate([ids, np.zeros(b - m, np.int64)])
-        q, conv = self._solve(
-            self.arm, tp, qp, self._key, ip, n_seeds=self.ik_seeds, cfg=self.ik_cfg
-        )
-        q, conv = np.asarray(q)[:m].astype(np.float64), np.asarray(conv)[:m]
+        q, conv = self._solve(self.arm, tp, qp, self._key, ip, n_seeds=n_seeds, cfg=self.ik_cfg)
+        q, conv = np.asarray(q)[:m].astype(np.float64), np.asarray(conv)[:m].copy()
         self.timing["ik_s"] += time.perf_counter() - t0
-        ok = conv.copy()
-        for key, rows in _groups(states):
-            r, s = np.nonzero(conv[rows])
-            if len(r):
-                ck = self._checker(key)
-                ok[rows[r], s] = ck.is_valid_batch(q[rows[r], s])
-                self._done(key, ck)
-        return ik_jax.first_valid(q, ok)
+        return q, conv
 
     def _pieces(self, q_from, t_to, states):
         """Straight moves; returns a list of resampled paths (None where a move fails)."""
@@ -225,7 +240,7 @@ class SegmentLabeller:
         from_tcp = np.asarray(_fk(self, q_from))
         dist = np.linalg.norm(t_to[:, :3, 3] - from_tcp[:, :3, 3], axis=1)
         n = np.maximum(1, np.ceil(dist / cfg.cartesian_step)).astype(np.int32)
-        k_max = int(max(8, _bucket(int(n.max()), 8)))
+        k_max = int(n.max())  # a few values (pieces are 8 cm long): few compilations
         b = _bucket(m)
         qp = np.concatenate([q_from, np.tile(robot.HOME_Q, (b - m, 1))])
         tp = np.concatenate([t_to, np.tile(np.eye(4), (b - m, 1, 1))])
