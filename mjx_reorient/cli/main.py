@@ -194,6 +194,14 @@ _EXTENSION_MODULES = (
         },
     ),
     ("mjx_reorient.cli.solve_batch", {"solve-batch": "solve every problem file of a folder"}),
+    (
+        "mjx_reorient.cli.view",
+        {
+            "render": "film a plan: an MP4 and a PNG strip of key frames (--physics: its execution)",
+            "plot": "plot a plan's anytime curve (cost over planning time) as a PNG",
+            "view": "interactive 3D page of a plan in the browser, with a timeline scrubber",
+        },
+    ),
 )
 """Modules of later pipeline stages with the commands each registers and a one-line summary of
 each (shown by ``mjx-reorient --help`` without importing them). Only the module of the command

@@ -49,6 +49,12 @@ def cmd_solve(args) -> int:
         if isinstance(kinds, dict) and kinds:
             print("failures by kind: " + ", ".join(f"{k} {v}" for k, v in kinds.items()))
     print(f"wrote {out}")
+    if args.plot and len(plan.anytime):
+        from mjx_reorient.viz.plot import plot_anytime
+
+        print(f"wrote {plot_anytime(plan, args.plot)}")
+    elif args.plot:
+        print(f"no anytime curve to plot (status {plan.status}); {args.plot} not written")
     return 0 if plan.status == "solved" else EXIT_NO_SOLUTION
 
 
@@ -84,7 +90,12 @@ def cmd_execute(args) -> int:
     if plan.status != "solved":
         print(f"nothing to execute: the plan has status {plan.status} ({plan.reason})")
         return 1
-    res = execute_plan(plan, problem, ExecConfig(), video=args.video, scene=scene)
+    video = args.video
+    if video is not None and Path(video).suffix.lower() == ".mp4":  # ghost goal, hand camera
+        from mjx_reorient.viz.render import PlanRecorder
+
+        video = PlanRecorder(scene, problem.goal_pose, video=video)
+    res = execute_plan(plan, problem, ExecConfig(), video=video, scene=scene)
     print(
         f"{'success' if res.success else 'FAILED'}: final pose error {1000 * res.pos_err:.1f} mm, "
         f"{res.rot_err * 57.29578:.1f} deg; arm hit obstacle: {res.arm_hit_obstacle}; "
@@ -98,6 +109,8 @@ def cmd_execute(args) -> int:
 
 def register(sub) -> None:
     """Add the subcommands to the main parser's subparsers."""
+    from mjx_reorient.search.model import default_solver
+
     p = sub.add_parser(
         "solve",
         help="plan a problem and write PLAN.json (+ scene and problem beside it); exit 3 on no solution",
@@ -105,14 +118,16 @@ def register(sub) -> None:
     p.add_argument("problem", help="problem JSON (format mjx_reorient.problem/1)")
     p.add_argument(
         "--solver",
-        default="es",
-        help="es (exhaustive, real planning), anytime (learned prioritized), esce (PCE-priced)",
+        default=default_solver(),
+        help="anytime (learned prioritized; the default once models/default/ holds a model), "
+        "esce (PCE-priced), es (exhaustive, real planning; the default without a model)",
     )
     p.add_argument("--model", default=None, help="model folder (anytime/esce; models/default/)")
     p.add_argument("--budget", type=float, default=60.0, help="time budget in seconds")
     p.add_argument("--max-grasps", type=int, default=6, help="grasps tried per object pose")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--out", required=True, help="output plan path (.json)")
+    p.add_argument("--plot", default=None, help="also plot the anytime curve to this .png")
     p.set_defaults(func=cmd_solve)
 
     p = sub.add_parser(

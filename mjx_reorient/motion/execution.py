@@ -379,7 +379,13 @@ class _Runner:
         self.grasp_rel: np.ndarray | None = None  # object origin in the tcp frame while held
         self.release_z: float | None = None  # object z at the last release
         self.max_track = 0.0
-        self.recorder = _Recorder(m, video, config) if video is not None else None
+        self.recorder = (  # a path, or a recorder object (mjx_reorient.viz.render.PlanRecorder)
+            None
+            if video is None
+            else video
+            if hasattr(video, "tick")
+            else _Recorder(m, video, config)
+        )
 
     # -- monitors -----------------------------------------------------------------------------
 
@@ -534,7 +540,9 @@ def execute_plan(
         plan: the plan (``no_solution`` plans fail at once).
         problem: the problem it solves.
         config: settings.
-        video: optional output path. ``*.gif``: an animated GIF (Pillow) of frames every
+        video: optional output path, or a recorder object with ``tick(data)``,
+            ``keyframe(data, label)``, ``close()`` and ``output`` (e.g.
+            :class:`mjx_reorient.viz.render.PlanRecorder`). ``*.gif``: an animated GIF (Pillow) of frames every
             ``1 / video_fps`` simulated seconds; otherwise an MP4 when ``imageio`` with ffmpeg is
             installed, else a folder (the path without its suffix) of PNG keyframes: the start,
             one after each step, the end. Rendering needs ``MUJOCO_GL`` set before ``mujoco``

@@ -89,6 +89,7 @@ class Search:
         self.goal_k = len(self.cands) - 1
         self.book = ChainBook(self.sq, self.table, self.cands, self.model)
         self.timing = {"setup_s": time.perf_counter() - t}
+        self.cand_q: np.ndarray | None = None  # RPP Q-value of each candidate row (K,)
         self.best = None
         self.best_depth = None
         self.first = None
@@ -210,6 +211,11 @@ class Search:
             "failures": dict(self.reasons),
             **self.timing,
         }
+        if self.cand_q is not None:  # shown by `mjx-reorient view` (last row: the goal itself)
+            stats["candidates"] = [
+                {"pose": p.tolist(), "q": float(v)}
+                for p, v in zip(self.cands, self.cand_q, strict=True)
+            ]
         common = dict(
             start_pose=self.problem.start_pose,
             goal_pose=self.problem.goal_pose,
@@ -252,6 +258,7 @@ class Search:
         if getattr(self.model, "has_rpp", True):
             q = np.asarray(self.model.rpp_q(self.problem, self.cands), float)
             order = np.argsort(-q.reshape(len(self.cands)), kind="stable")
+            self.cand_q = q.reshape(len(self.cands))
             self.timing["order"] = "rpp"
         else:
             order = np.array([self.goal_k, *range(self.goal_k)], int)

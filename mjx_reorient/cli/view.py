@@ -1,0 +1,138 @@
+"""``mjx-reorient render | plot | view``: see a plan as a video and key-frame strip, its anytime
+curve as a PNG, or an interactive 3D page in the browser (viser).
+
+Exit codes: 0 written (``view``: served until Ctrl-C or ``--serve-for``), 2 bad input (a missing
+or invalid plan, a plan without a solution or without an anytime trace), 1 a ``--physics`` run
+that failed (the video is still written).
+"""
+
+from __future__ import annotations
+
+import sys
+
+__all__ = ["register"]
+
+
+def _render_config(args):
+    from mjx_reorient.viz.render import RenderConfig
+
+    w, h = args.size
+    return RenderConfig(width=w, height=h, fps=args.fps, distance=args.distance)
+
+
+def cmd_render(args) -> int:
+    from mjx_reorient.errors import InvalidConfig
+    from mjx_reorient.motion.plan import load_plan_scene
+    from mjx_reorient.viz.render import render_plan
+
+    if args.out is None and args.strip is None:
+        raise InvalidConfig("render: give --out VIDEO.mp4, --strip STRIP.png or both")
+    cfg = _render_config(args)
+    plan, problem, scene = load_plan_scene(args.plan)
+    res = render_plan(plan, problem, scene, args.out, args.strip, cfg, physics=args.physics)
+    what = "physics execution" if args.physics else "kinematic replay"
+    print(
+        f"rendered the {what}: {res.duration_s:.1f} s of plan, {res.n_frames} frames, "
+        f"{res.n_keyframes} key frames in {res.wall_s:.1f} s"
+    )
+    ok = True
+    if res.execution is not None:
+        ex = res.execution
+        ok = bool(ex["success"])
+        print(
+            f"{'success' if ok else 'FAILED'}: final pose error {1000 * ex['pos_err']:.1f} mm, "
+            f"{ex['rot_err'] * 57.29578:.1f} deg" + ("" if ok else f"; {ex['reason']}")
+        )
+    for path in (res.video, res.strip):
+        if path:
+            print(f"wrote {path}")
+    return 0 if ok else 1
+
+
+def cmd_plot(args) -> int:
+    from mjx_reorient.motion.plan import load_plan
+    from mjx_reorient.viz.plot import plot_anytime
+
+    plan, _ = load_plan(args.plan)
+    print(f"wrote {plot_anytime(plan, args.out)}")
+    return 0
+
+
+def cmd_view(args) -> int:
+    from mjx_reorient.motion.plan import load_plan_scene
+    from mjx_reorient.viz.view import PlanView
+
+    plan, problem, scene = load_plan_scene(args.plan)
+    view = PlanView(plan, problem, scene, fps=args.fps)
+    server = view.serve(args.host, args.port)
+    print(
+        f"serving {args.plan} on http://{args.host}:{server.get_port()} "
+        f"({len(view.frames.times)} frames, {len(view.candidates)} candidate poses); Ctrl-C stops",
+        flush=True,
+    )
+    try:
+        view.wait(args.serve_for)
+    finally:
+        server.stop()
+    return 0
+
+
+def _size(text: str) -> tuple[int, int]:
+    import argparse
+
+    try:
+        w, h = (int(v) for v in text.lower().split("x"))
+    except ValueError:
+        raise argparse.ArgumentTypeError(
+            f"expected WIDTHxHEIGHT, e.g. 640x480, got {text!r}"
+        ) from None
+    return w, h
+
+
+def register(sub) -> None:
+    """Add the subcommands to the main parser's subparsers."""
+    p = sub.add_parser("render", help="film a plan: an MP4 and a PNG strip of key frames")
+    p.add_argument("plan", help="plan JSON (with its problem and scene files beside it)")
+    p.add_argument("--out", default=None, help="output video (.mp4)")
+    p.add_argument(
+        "--strip", default=None, help="output key-frame strip (.png): start, grasps, releases, end"
+    )
+    p.add_argument(
+        "--physics",
+        action="store_true",
+        help="film the physics execution, not the kinematic replay",
+    )
+    p.add_argument("--size", type=_size, default=(640, 480), help="frame size WIDTHxHEIGHT (even)")
+    p.add_argument("--fps", type=float, default=30.0, help="frames per second of plan time")
+    p.add_argument("--distance", type=float, default=0.7, help="camera distance from the hand [m]")
+    p.set_defaults(func=cmd_render)
+
+    p = sub.add_parser(
+        "plot", help="plot a plan's anytime curve (cost over planning time) as a PNG"
+    )
+    p.add_argument("plan")
+    p.add_argument("--out", required=True, help="output .png")
+    p.set_defaults(func=cmd_plot)
+
+    p = sub.add_parser(
+        "view", help="interactive 3D page of a plan in the browser (viser), with a timeline"
+    )
+    p.add_argument("plan")
+    p.add_argument(
+        "--host", default="127.0.0.1", help="address to serve on (default: this machine only)"
+    )
+    p.add_argument("--port", type=int, default=8080)
+    p.add_argument(
+        "--fps", type=float, default=10.0, help="timeline frames per second of plan time"
+    )
+    p.add_argument(
+        "--serve-for",
+        type=float,
+        default=0.0,
+        help="stop after this many seconds (0: until Ctrl-C)",
+    )
+    p.set_defaults(func=cmd_view)
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit("run through `mjx-reorient`")
