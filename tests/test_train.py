@@ -90,6 +90,8 @@ def test_cli_train_with_tyro_overrides(tmp_path, capsys):
         "cli",
         "--pce.epochs",
         "3",
+        "--pce.encoding",
+        "auto",
         "--pce.hidden",
         "12",
         "6",
