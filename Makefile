@@ -45,7 +45,7 @@ train: install $(LABELS)/train.npz
 	$(VENV)/bin/mjx-reorient train --preset small --labels-dir $(LABELS) $(if $(UNSEEN),--unseen-dir $(UNSEEN)) --name $(RUN) --stages $(STAGES) $(TRAIN_ARGS)
 
 # PCE sweep: widths x losses groups, learning rates x seeds vmapped; table in runs/sweep-*/results.md
-SWEEP_ARGS ?= --hidden "100,10;256,64;256,256" --lr 1e-3,3e-3,1e-2 --seeds 0,1 --epochs 150 --loss mse,l1
+SWEEP_ARGS ?= --encoding euler --hidden "100,10;256,64;256,256" --lr 1e-3,3e-3,1e-2 --seeds 0,1 --epochs 150 --loss mse,l1
 sweep: install $(LABELS)/train.npz
 	$(VENV)/bin/mjx-reorient sweep --labels-dir $(LABELS) $(if $(UNSEEN),--unseen-dir $(UNSEEN)) --out runs/sweep-$(shell date -u +%Y%m%d-%H%M%S) $(SWEEP_ARGS)
 
