@@ -9,7 +9,7 @@ OUT ?= out/demo
 export MUJOCO_GL ?= osmesa
 export PYOPENGL_PLATFORM ?= osmesa
 
-.PHONY: install demo test test-slow format check clean system-deps train sweep
+.PHONY: install demo test test-slow format check clean system-deps browser-deps train sweep
 
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -25,6 +25,15 @@ system-deps:
 	  if [ "$$(id -u)" = 0 ] && command -v apt-get >/dev/null; then \
 	    (apt-get update -qq && apt-get install -y -qq libosmesa6) >/dev/null 2>&1 || echo "warning: could not install libosmesa6; rendering is disabled"; \
 	  else echo "warning: libosmesa6 missing (apt-get install libosmesa6); rendering is disabled"; fi; \
+	fi
+
+# The browser test of `mjx-reorient view` (tests/test_view.py, marked slow) screenshots the page in
+# headless Chromium (Debian's chromium, ~100 MB): installed by `make test-slow` when missing and root.
+browser-deps:
+	@if ! command -v chromium >/dev/null; then \
+	  if [ "$$(id -u)" = 0 ] && command -v apt-get >/dev/null; then \
+	    (apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq chromium chromium-driver) >/dev/null 2>&1 || echo "warning: could not install chromium; the browser test is skipped"; \
+	  else echo "warning: chromium missing (apt-get install chromium); the browser test is skipped"; fi; \
 	fi
 
 demo: install
@@ -52,7 +61,7 @@ sweep: install $(LABELS)/train.npz
 test: install
 	$(PY) -m pytest -q
 
-test-slow: install
+test-slow: install browser-deps
 	$(PY) -m pytest -q -m slow
 
 format: install
