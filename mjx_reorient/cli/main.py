@@ -10,7 +10,6 @@ import argparse
 import json
 import os
 import sys
-import time
 from pathlib import Path
 
 from mjx_reorient.errors import ReorientError
@@ -84,36 +83,9 @@ def _print_candidates(poses) -> None:
 
 
 def cmd_demo(args) -> int:
-    from mjx_reorient.world.placements import candidate_poses
-    from mjx_reorient.world.problem import SampleConfig, sample_problem, save_problem
-    from mjx_reorient.world.render import render_png
-    from mjx_reorient.world.scene import Scene, write_scene_xml
+    from mjx_reorient.cli.view import cmd_demo as demo  # sample, solve, execute, film
 
-    out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
-    t0 = time.perf_counter()
-    problem = sample_problem(args.seed, SampleConfig(n_clutter=args.clutter))
-    t1 = time.perf_counter()
-    scene = Scene(problem)
-    t2 = time.perf_counter()
-    poses = candidate_poses(
-        problem.obj, problem.start_pose, problem.goal_pose, problem.table.height
-    )
-    t3 = time.perf_counter()
-    print(
-        f"problem (seed {args.seed}): object {problem.object_source['library']}, {len(problem.clutter)} clutter items"
-    )
-    print(f"  start {_fmt_pose(problem.start_pose)}")
-    print(f"  goal  {_fmt_pose(problem.goal_pose)}")
-    _print_candidates(poses)
-    save_problem(problem, out / "problem.json")
-    write_scene_xml(problem, out / "scene.xml")
-    png = render_png(scene.model, scene.data, out / "scene.png")
-    print(
-        f"timing: sample problem {t1 - t0:.2f} s, build scene {t2 - t1:.2f} s, candidates {t3 - t2:.2f} s"
-    )
-    print(f"wrote {out / 'problem.json'}, {out / 'scene.xml'}, {png}")
-    return 0
+    return demo(args)
 
 
 def build_parser(command: str | None = None) -> argparse.ArgumentParser:
@@ -125,10 +97,16 @@ def build_parser(command: str | None = None) -> argparse.ArgumentParser:
     )
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
 
-    p = sub.add_parser("demo", help="sample a problem, print its candidate poses, render the scene")
-    p.add_argument("--seed", type=int, default=0)
+    p = sub.add_parser(
+        "demo",
+        help="sample a problem that needs reorientation, solve it, execute it in physics, film it",
+    )
+    p.add_argument("--seed", type=int, default=0, help="first seed tried")
     p.add_argument("--clutter", type=int, default=5, help="number of clutter objects")
     p.add_argument("--out", default="out/demo", help="output directory")
+    from mjx_reorient.cli.view import add_demo_arguments
+
+    add_demo_arguments(p)
     p.set_defaults(func=cmd_demo)
 
     p = sub.add_parser("scene", help="write the complete MJCF of a problem (meshes beside it)")
