@@ -186,6 +186,48 @@ def stacked_kernel_check(n_scenes: int, n: int = 65536) -> dict:
     }
 
 
+def tail_demo(n: int, batch: int, repeats: int) -> dict:
+    """The RRT tail with tree operations alone: an analytic checker (a slab across joint 1 with
+    a gap where joint 2 > 0.3, nearly free to evaluate), so the planner's own per-iteration cost
+    shows. Uncompacted (``compact_min=0``) vs compacted, same queries, medians of ``repeats``."""
+    from mjx_reorient.world.robot import HOME_Q
+
+    def wall(q, active):
+        return (q[:, 0] > -0.2) & (q[:, 0] < 0.2) & (q[:, 1] < 0.3) & active
+
+    rng = np.random.default_rng(0)
+    qs = np.tile(HOME_Q, (n, 1))
+    qg = qs.copy()
+    qs[:, 0], qg[:, 0] = -1.0, 1.0
+    qs[:, 1] = qg[:, 1] = rng.uniform(-1.0, 0.2, n)
+    out = {"n": n, "batch_size": batch}
+    results = {}
+    for name, cmin in (("uncompacted", 0), ("compacted", 64)):
+        cfg = replace(bp.BatchedPlannerConfig(), batch_size=batch, compact_min=cmin)
+        pl = bp.BatchedPlanner(bp.CheckFn.from_function(wall), cfg)
+        pl.plan(qs, qg, seed=0)  # compiles
+        times, rrt = [], []
+        for _ in range(repeats):
+            r = pl.plan(qs, qg, seed=0)
+            times.append(r.timing["total_s"])
+            rrt.append(r.timing["rrt_s"])
+        results[name] = r
+        out[name] = {
+            "total_s_median": float(np.median(times)),
+            "rrt_s_median": float(np.median(rrt)),
+            "slot_batches": pl.last_slot_batches,
+            "success_rate": float(r.success.mean()),
+            "p99_iterations": float(np.percentile(r.iterations, 99)),
+            "max_iterations": int(r.iterations.max()),
+        }
+    a, b = results["uncompacted"], results["compacted"]
+    out["same_labels"] = bool(
+        all(np.array_equal(getattr(a, k), getattr(b, k)) for k in ("success", "iterations", "cost"))
+    )
+    out["rrt_speedup"] = out["uncompacted"]["rrt_s_median"] / out["compacted"]["rrt_s_median"]
+    return out
+
+
 def jnp_ones(n):
     import jax.numpy as jnp
 
@@ -249,8 +291,18 @@ def main() -> None:
     ap.add_argument(
         "--stack-scenes", type=int, default=0, help="check a stacked kernel of this many scenes"
     )
+    ap.add_argument(
+        "--tail-demo", type=int, default=0, help="queries of the analytic-checker tail demo"
+    )
     ap.add_argument("--out", default=None, help="JSON output path")
     args = ap.parse_args()
+    if args.tail_demo:
+        demo = tail_demo(args.tail_demo, args.batch_gpu if args.gpu else args.batch_cpu, 3)
+        print(f"tail demo: {demo}", flush=True)
+        if args.out:
+            Path(args.out).parent.mkdir(parents=True, exist_ok=True)
+            Path(args.out).write_text(json.dumps({"args": vars(args), "tail_demo": demo}) + "\n")
+        return
 
     report: dict = {
         "args": vars(args),

@@ -20,7 +20,7 @@ for step in $steps; do
     planner)
       timeout "${PLANNER_S:-480}" python3 experiments/bench_labels.py --gpu --n-cpu 0 \
         --n-gpu "${N_GPU:-10000}" --batch-gpu "${BATCH_GPU:-4096}" --out "$OUT/planner.json" \
-        --audit 2000 --repeats 3 --stack-scenes 4 > "$OUT/planner.log" 2>&1 ;;
+        --audit 2000 --repeats "${REPEATS:-2}" --stack-scenes "${STACK:-0}" > "$OUT/planner.log" 2>&1 ;;
     labels)
       timeout "${LABELS_S:-230}" python3 experiments/bench_labels.py --gpu --n-cpu 0 \
         --n-gpu "${N_GPU:-10000}" --batch-gpu "${BATCH_GPU:-4096}" --out "$OUT/labels.json" \

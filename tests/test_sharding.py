@@ -25,8 +25,16 @@ from mjx_reorient.errors import InvalidConfig
 N_DEVICES = 4
 # 4 slots per device, so every device refills its slots from its own queue during a chunk.
 PLANNER = replace(BatchedPlannerConfig(), batch_size=4, max_iters=100)
+# The paper's random-pose queries: this file tests the split over devices, not the query mode
+# (the solver-domain mode's IK and grasps take minutes on a loaded 2-core CI machine).
 CFG = labels.LabelConfig(
-    n_train=24, n_test=8, seed=11, scene_seeds=(0, 1), planner=PLANNER, chunk_size=16
+    n_train=24,
+    n_test=8,
+    seed=11,
+    scene_seeds=(0, 1),
+    planner=PLANNER,
+    chunk_size=16,
+    queries="random",
 )
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -108,7 +116,7 @@ def test_labels_on_four_devices_equal_the_one_device_run(runs):
             for key in a.files:
                 assert np.array_equal(a[key], b[key], equal_nan=a[key].dtype.kind == "f"), key
     d = labels.load_labels(out / "one")
-    assert len(d["success"]) > N_DEVICES and 0 < d["success"].mean() <= 1  # real planning work
+    assert d["ik_ok"].sum() > N_DEVICES and 0 < d["success"].mean() <= 1  # real planning work
     meta_s = json.loads((out / "sharded" / "metadata.json").read_text())
     meta_1 = json.loads((out / "one" / "metadata.json").read_text())
     assert meta_s["device"]["count"] == N_DEVICES and meta_1["device"]["count"] == 1
@@ -150,7 +158,7 @@ def test_cli_devices_flag(runs, tmp_path, capsys):
     out, _ = runs
     base = ["labels", "--n", "24", "--n-test", "8", "--seed", "11", "--scenes", "0,1",
             "--batch-size", "4", "--max-iters", "100", "--chunk-size", "16", "--backend", "cpu",
-            "--no-progress"]  # fmt: skip
+            "--no-progress", "--queries", "random"]  # fmt: skip
     assert main(base + ["--out", str(tmp_path / "cli"), "--devices", "1"]) == 0
     _same_dataset(tmp_path / "cli", out / "one")
     capsys.readouterr()
@@ -186,6 +194,7 @@ def test_two_processes_with_jax_distributed_equal_the_one_device_run(runs, tmp_p
     argv = [sys.executable, "-m", "mjx_reorient.cli.main", "labels", "--n", "24", "--n-test", "8",
             "--seed", "11", "--scenes", "0,1", "--batch-size", "4", "--max-iters", "100",
             "--chunk-size", "16", "--backend", "cpu", "--no-progress", "--out", str(tmp_path / "mp"),
+            "--queries", "random",
             "--coordinator", f"localhost:{port}", "--num-processes", "2"]  # fmt: skip
     procs = [
         subprocess.Popen(
