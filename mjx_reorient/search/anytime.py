@@ -5,7 +5,8 @@ Order of work, all inside the wall-clock budget ``config.budget`` measured from 
 1. *Setup*: the scene's sequencer, the object's grasps, the candidate poses
    (:func:`~mjx_reorient.world.placements.candidate_poses`, goal last) and the RPP's Q-value of
    each (``model.rpp_q``; a model without an RPP: the direct sequence first, then the candidates
-   in their own order).
+   in their own order). With ``direct_first`` (default) the direct sequence is tried before the
+   RPP runs (its forward pass takes seconds on a CPU) and the RPP runs only if that fails.
 2. *First pass* (a feasible plan early): candidates in that order; for each, its single-step
    grasp pairs (the direct sequence's grasps for the goal row; the grasp table's selection, as
    ES) are priced with ONE batched PCE call and its ``tries_per_candidate`` cheapest chains not
@@ -304,29 +305,38 @@ def solve_anytime(
     s = Search(problem, config, model, "anytime", on_improvement)
     pc = config.priority
     try:
-        order = s.candidate_order()
-        # First pass: the RPP's order, a few PCE-cheapest pairs per candidate.
         fail = pc.fail_threshold
         if fail is None:
             fail = float(getattr(s.model, "feasible_threshold", 15.0))
-        own_of = s.chains_by_candidate()
-        for k in order:
-            if int(k) not in own_of:
+        own_of: dict[int, np.ndarray] = {}
+
+        def visit(k: int) -> None:
+            """Price candidate ``k``'s chains (one PCE call) and plan its cheapest few."""
+            if k not in own_of:
                 first = len(s.book.chains)
-                s.add(s.single_chains(int(k)))
-                own_of[int(k)] = np.arange(first, len(s.book.chains))
-            own = own_of[int(k)]
+                s.add(s.single_chains(k))
+                own_of[k] = np.arange(first, len(s.book.chains))
+            own = own_of[k]
             for _ in range(pc.tries_per_candidate):
                 est, maybe = s.book.estimates(fail)
                 ok = own[~s.tried[own] & np.isfinite(est[own])]
                 if pc.skip_predicted_failures:
                     ok = ok[maybe[ok]]
-                if not len(ok):
+                if not len(ok) or s.try_chain(int(ok[np.argmin(est[ok])])):
+                    return
+
+        if pc.direct_first:  # needs no Q-value: plan it while the RPP has not run yet
+            visit(s.goal_k)
+        if s.best is None:
+            order = s.candidate_order()
+            for k in order:  # first pass: the RPP's order, a few PCE-cheapest pairs each
+                if pc.direct_first and int(k) == s.goal_k:
+                    continue
+                visit(int(k))
+                if s.best is not None:
                     break
-                if s.try_chain(int(ok[np.argmin(est[ok])])):
-                    break
-            if s.best is not None:
-                break
+        else:  # improvements are ranked by estimate alone: the Q-values are not needed
+            order = np.array([s.goal_k, *range(s.goal_k)], int)
         s.timing["first_pass_s"] = time.perf_counter() - s.t0
         reached = s.chains_by_candidate()
         rest = [c for k in order if int(k) not in reached for c in s.single_chains(int(k))]

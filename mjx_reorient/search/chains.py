@@ -49,6 +49,9 @@ class PriorityConfig:
     segments plus the PCE's ``m`` of the rest, times 10) is at least ``(1 + prune_slack)``
     times the best real cost: it is not expected to beat it. 1.0 (twice the best) because the
     PCE's errors are large: with 0.1 the runs of BENCHMARKS.md stopped 20-30% above ES's cost."""
+    direct_first: bool = True
+    """Plan the direct sequence's cheapest chains before the RPP runs (its forward pass takes
+    seconds on a CPU, and the direct sequence needs no Q-value); False: the paper's order."""
     max_depth: int = 2
     """Most intermediate poses of a chain (1 = the paper; 2 = two placements)."""
     multi_grasps: int = 3
