@@ -231,3 +231,50 @@ def test_solve_batch_with_a_user_mesh(tmp_path, problem, model_dir, capsys):
     from mjx_reorient.search.batch import find_problems
 
     assert [p.name for p in find_problems(tmp_path)] == ["cube.json", "library.json"]
+
+
+def test_sigint_to_the_cli_keeps_the_best_plan(tmp_path, problem, model_dir):
+    """Ctrl-C (SIGINT) to a running `mjx-reorient solve`: the plan on disk stays a whole plan
+    and the process ends with the best plan so far written."""
+    import os
+    import signal
+    import subprocess
+    import sys
+
+    pf = save_problem(problem, tmp_path / "p.json")
+    out = tmp_path / "plan.json"
+    cmd = [sys.executable, "-m", "mjx_reorient.cli.main", "solve", str(pf), "--solver"]
+    cmd += ["anytime", "--model", str(model_dir), "--budget", "120", "--out", str(out)]
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    t = time.perf_counter()
+    while not out.exists() and proc.poll() is None and time.perf_counter() - t < 100:
+        time.sleep(0.01)
+    assert out.exists(), proc.communicate()
+    os.kill(proc.pid, signal.SIGINT)
+    _, err = proc.communicate(timeout=60)
+    plan, _ = load_plan(out)
+    assert plan.status == "solved", err
+    if proc.returncode == 0:  # the solver caught it (else it arrived after the search ended)
+        assert plan.stats["interrupted"] or plan.time_s < 120
+
+
+@pytest.mark.slow
+def test_two_intermediate_poses_when_one_is_not_enough(tmp_path, model):
+    """The prism of experiments/multistep.py, rolled 180 deg, 0.66 m from the base: every
+    single-step chain fails, a chain through two placements succeeds and passes check_plan."""
+    import sys
+    from dataclasses import replace
+    from pathlib import Path
+
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "experiments"))
+    from multistep import prism_problem
+
+    from mjx_reorient.world.problem import load_problem
+
+    problem = load_problem(prism_problem(tmp_path, 180.0, 8, 0.66, 0.15))
+    base = SolverConfig(budget=300.0)
+    one = solve_anytime(problem, replace(base, priority=replace(base.priority, max_depth=1)), model)
+    assert one.status == "no_solution" and not one.stats["budget_exhausted"]
+    two = solve_anytime(problem, replace(base, priority=replace(base.priority, max_depth=2)), model)
+    assert two.status == "solved" and len(two.reorientation_poses) == 2
+    assert check_plan(two, problem).ok

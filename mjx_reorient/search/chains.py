@@ -131,6 +131,7 @@ class ChainBook:
         self._segs_arr = np.zeros((0, 0), int)
         self.n_pce_calls = 0
         self._seg_times: list[float] = []
+        self._base_planner = sequencer.config.planner  # restored after a capped OMPL call
         self.pce_time = 0.0
 
     # ----------------------------------------------------------------- poses
@@ -274,12 +275,6 @@ class ChainBook:
             self.sq.config = replace(self.sq.config, planner=planner)
         elif self.sq.config.planner is not base:
             self.sq.config = replace(self.sq.config, planner=base)
-
-    @property
-    def _base_planner(self):
-        if not hasattr(self, "_planner0"):
-            self._planner0 = self.sq.config.planner
-        return self._planner0
 
     def plan(self, c: int, deadline: float) -> ChainResult:
         """Plan chain ``c`` for real, segment by segment, stopping at the first failure.
