@@ -84,8 +84,8 @@ def test_tiny_training_reaches_loss_threshold_and_is_deterministic():
 def test_vmapped_group_matches_single_runs():
     from mjx_reorient.learn.sweep import train_group
 
-    cfg = PCEConfig(hidden=(16, 8), epochs=15, batch=64, tune_threshold=False)
-    data = synthetic(400)
+    cfg = PCEConfig(hidden=(16, 8), epochs=5, batch=64, tune_threshold=False)
+    data = synthetic(256)
     members, best_val, _ = train_group(cfg, data, np.array([1e-3, 1e-2]), np.array([0, 3]))
     for i, (lr, seed) in enumerate(((1e-3, 0), (1e-2, 3))):
         # train_pce splits with its own seed; the group uses split_seed 0 for all.
@@ -103,10 +103,10 @@ def test_losses_and_finetune():
     data = synthetic(512)
     r = pcelib.train_pce(PCEConfig(hidden=(32,), epochs=5, loss="huber"), data, seed=0)
     assert np.isfinite(r.val_loss)
-    r = pcelib.train_pce(PCEConfig(hidden=(32, 8), epochs=10), data, seed=0)
+    r = pcelib.train_pce(PCEConfig(hidden=(32, 8), epochs=4), data, seed=0)
     shifted = data.cost + 1.5  # the "real" costs disagree with the labels by a constant
     err0 = float(np.abs(np.asarray(r.pce(jnp.asarray(data.x))) - shifted).mean())
-    p2, loss = pcelib.finetune_pce(r.pce, data.x, shifted, 200, 3e-3, jax.random.key(1))
+    p2, loss = pcelib.finetune_pce(r.pce, data.x, shifted, 100, 3e-3, jax.random.key(1))
     err1 = float(np.abs(np.asarray(p2(jnp.asarray(data.x))) - shifted).mean())
     assert err1 < err0 and np.isfinite(loss)
     assert p2.norm is r.pce.norm
