@@ -77,7 +77,7 @@ class Search:
             ),
         )
         self.sq = Sequencer(problem, seq_cfg)
-        self.table = GraspTable(self.sq, seq_cfg.max_grasp_width)
+        self.table = GraspTable(self.sq, seq_cfg.max_grasp_width, getattr(config, "grasps", None))
         self.cands = candidate_poses(
             problem.obj,
             problem.start_pose,
