@@ -32,9 +32,9 @@ def problem():
 @pytest.fixture(scope="module")
 def plan(problem):
     base = make_plan(problem, pick_place_steps(pick_place_parts(problem)))
-    cands = [
-        {"pose": problem.goal_pose.tolist(), "q": 0.25},
-        {"pose": (problem.start_pose + [0.0, -0.1, 0, 0, 0, 0, 0]).tolist(), "q": 0.75},
+    cands = [  # one candidate 10 cm off the start, then the goal (the solver's last row)
+        {"pose": (problem.start_pose + [0.0, -0.1, 0, 0, 0, 0, 0]).tolist(), "q": 0.25},
+        {"pose": problem.goal_pose.tolist(), "q": 0.75},
     ]
     return Plan(**{**base.__dict__, "stats": {"candidates": cands}})
 
@@ -63,6 +63,7 @@ def test_timeline_follows_the_plan(plan, problem):
 def test_candidates_best_first_and_absent(plan, problem):
     c = candidates_of(plan)
     assert [x["q"] for x in c] == [0.75, 0.25] and c[0]["index"] == 1
+    assert [x["goal"] for x in c] == [True, False]  # the last row is the goal
     assert c[0]["pose"].shape == (7,)
     bare = Plan(**{**plan.__dict__, "stats": {}})
     assert candidates_of(bare) == []

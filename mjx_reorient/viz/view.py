@@ -133,7 +133,8 @@ def _rgb(model, g: int) -> tuple[tuple[int, int, int], float]:
 
 def candidates_of(plan) -> list[dict]:
     """The candidate poses a plan carries (``stats["candidates"]``), each ``{"pose": (7,),
-    "q": float}``, best Q first; empty when absent. Malformed entries raise InvalidPlan."""
+    "q": float, "index": row, "goal": bool}`` (the last row is the goal itself: the direct
+    sequence), best Q first; empty when absent. Malformed entries raise InvalidPlan."""
     raw = plan.stats.get("candidates") if isinstance(plan.stats, dict) else None
     if not raw:
         return []
@@ -150,7 +151,7 @@ def candidates_of(plan) -> list[dict]:
             raise InvalidPlan(
                 f'stats["candidates"][{i}]: expected {{"pose": [7 numbers], "q": number}}'
             ) from None
-        out.append({"pose": pose, "q": q, "index": i})
+        out.append({"pose": pose, "q": q, "index": i, "goal": i == len(raw) - 1})
     return sorted(out, key=lambda c: -c["q"] if math.isfinite(c["q"]) else math.inf)
 
 
@@ -208,10 +209,17 @@ class PlanView:
         sv, m = self.server, self.model
         sv.gui.configure_theme(dark_mode=True, show_share_button=False, control_layout="fixed")
         sv.scene.set_up_direction("+z")
-        sv.initial_camera.position = (1.6, -1.2, 1.2)
+        sv.initial_camera.position = (1.35, -0.95, 0.95)
         sv.initial_camera.look_at = (0.45, 0.0, float(self.problem.table.height))
+        fr = self.frames
         for b, geoms in self._body_geoms().items():
-            frame = sv.scene.add_frame(f"/body{b}", show_axes=False)
+            # posed at frame 0 from the start, so the page is right before any update arrives
+            frame = sv.scene.add_frame(
+                f"/body{b}",
+                show_axes=False,
+                position=tuple(fr.xpos[0, b]),
+                wxyz=tuple(fr.xquat[0, b]),
+            )
             self._bodies[b] = frame
             for g in geoms:
                 mesh = geom_mesh(m, g)
@@ -229,8 +237,8 @@ class PlanView:
         self._ghost("/goal", self.problem.goal_pose, (50, 215, 80), 0.4)
         for i, p in enumerate(self.plan.reorientation_poses):
             self._ghost(f"/reorientation{i}", p, (255, 190, 40), 0.35)
-        self._add_candidates()
         self._add_timeline()
+        self._add_candidates()
         self.show(0)
 
     def _add_candidates(self) -> None:
@@ -242,27 +250,34 @@ class PlanView:
         fin = qs[np.isfinite(qs)]
         lo, hi = (float(fin.min()), float(fin.max())) if len(fin) else (0.0, 1.0)
         cmap = matplotlib.colormaps["viridis"]
-        root = self.server.scene.add_frame("/candidates", show_axes=False)
+        self.server.scene.add_frame("/candidates", show_axes=False)
+        nodes = []
         rows = ["| rank | candidate | Q |", "|---|---|---|"]
         for rank, c in enumerate(self.candidates):
             u = (c["q"] - lo) / (hi - lo) if hi > lo and math.isfinite(c["q"]) else 0.5
             color = tuple(int(255 * v) for v in cmap(u)[:3])
             name = f"/candidates/c{c['index']}"
+            nodes.append(self.server.scene.add_frame(name, show_axes=False))
             self._ghost(name, c["pose"], color, 0.3)
+            # candidates often share a spot (one placement, many orientations): labels stacked
             self.server.scene.add_label(
                 f"{name}/label",
-                f"#{rank + 1} Q {c['q']:.2f}",
-                position=tuple(c["pose"][:3] + [0, 0, 0.05]),
+                f"#{rank + 1}{' (goal)' if c['goal'] else ''} Q {c['q']:.2f}",
+                position=tuple(c["pose"][:3] + [0, 0, 0.06 + 0.04 * rank]),
             )
-            rows.append(f"| {rank + 1} | {c['index']} | {c['q']:.3f} |")
-        folder = self.server.gui.add_folder(f"Candidates ({len(self.candidates)})")
-        with folder:
-            shown = self.server.gui.add_checkbox("show candidates", True)
-            self.server.gui.add_markdown("\n".join(rows))
+            rows.append(f"| {rank + 1} | {'goal' if c['goal'] else c['index']} | {c['q']:.3f} |")
+        gui = self.server.gui
+        with gui.add_folder(f"Candidates ({len(self.candidates)}, best Q first)"):
+            show_all = gui.add_checkbox("show all", True)
+            pick = gui.add_slider("rank", 1, len(self.candidates), 1, 1)
+            gui.add_markdown("\n".join(rows))
 
-        @shown.on_update
-        def _(_event) -> None:
-            root.visible = bool(shown.value)
+        def update(_event) -> None:
+            for rank, node in enumerate(nodes):
+                node.visible = bool(show_all.value) or rank + 1 == int(pick.value)
+
+        show_all.on_update(update)
+        pick.on_update(update)
 
     def _add_timeline(self) -> None:
         gui, fr = self.server.gui, self.frames
