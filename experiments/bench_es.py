@@ -22,7 +22,9 @@ import time
 from pathlib import Path
 
 from mjx_reorient.motion.check import check_plan
+from mjx_reorient.motion.collision import DEFAULT_PADDING
 from mjx_reorient.motion.execution import ExecConfig, execute_plan
+from mjx_reorient.motion.grasps import GraspConfig
 from mjx_reorient.motion.plan import save_plan
 from mjx_reorient.motion.problems import sample_graspable_problem
 from mjx_reorient.search.solvers import SolverConfig, solve_es
@@ -52,10 +54,18 @@ def main() -> None:
     ap.add_argument("--max-grasps", type=int, default=4)
     ap.add_argument("--planner", default="rrtconnect")
     ap.add_argument("--problems", choices=("graspable", "unrestricted"), default="graspable")
+    ap.add_argument(
+        "--balance-rays", action="store_true", help="GraspConfig.balance_rays for ES's grasps"
+    )
     ap.add_argument("--out", default="out/bench_es.json")
     args = ap.parse_args()
     out_dir = Path(args.out).with_suffix("")
     out_dir.mkdir(parents=True, exist_ok=True)
+    grasps_cfg = None
+    if args.balance_rays:
+        grasps_cfg = GraspConfig(
+            hand_margin=DEFAULT_PADDING + 0.001, pregrasp_distance=0.08, balance_rays=True
+        )
     rows = []
     for seed in args.seeds:
         if args.problems == "graspable":
@@ -66,7 +76,11 @@ def main() -> None:
         plan = solve_es(
             prob,
             SolverConfig(
-                budget=args.budget, max_grasps=args.max_grasps, planner=args.planner, seed=seed
+                budget=args.budget,
+                max_grasps=args.max_grasps,
+                planner=args.planner,
+                seed=seed,
+                grasps=grasps_cfg,
             ),
         )
         wall = time.perf_counter() - t0

@@ -448,3 +448,22 @@ def test_graspable_sampler_resamples_until_both_poses_have_a_grasp():
         problems.sample_graspable_problem(
             1, problems.GraspableConfig(max_tries=1), object_name="cylinder_02"
         )
+
+
+def test_balanced_rays_find_grasps_across_a_triangular_section():
+    """Faces 120 deg apart: random directions in the cone rarely give a line 30 deg off both
+    normals; the bisector ray does, and its grasps stay antipodal."""
+    obj = objects.load_library_object("prism_03")  # a triangular prism
+    plain = grasps.GraspConfig(n_surface_samples=400)
+    balanced = dataclasses.replace(plain, balance_rays=True)
+    a = grasps.AntipodalGraspPlanner(plain)._compute(obj)
+    b = grasps.AntipodalGraspPlanner(balanced)._compute(obj)
+    assert len(b) > max(10, 3 * len(a))
+    line = b.contacts[:, 1] - b.contacts[:, 0]
+    line /= np.linalg.norm(line, axis=1, keepdims=True)
+    n1, d1 = _face_normals_at(obj, b.contacts[:, 0])
+    n2, d2 = _face_normals_at(obj, b.contacts[:, 1])
+    assert d1.max() < 1e-6 and d2.max() < 1e-6
+    cos = np.cos(np.arctan(plain.mu)) - 1e-9
+    assert np.all(np.einsum("ij,ij->i", line, -n1) >= cos)
+    assert np.all(np.einsum("ij,ij->i", line, n2) >= cos)

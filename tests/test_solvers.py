@@ -10,6 +10,7 @@ import pytest
 import trimesh
 
 from mjx_reorient.motion.execution import ExecConfig, execute_plan
+from mjx_reorient.motion.grasps import GraspConfig
 from mjx_reorient.motion.plan import check_plan, load_plan, save_plan
 from mjx_reorient.search.solvers import SolverConfig, solve_es
 from mjx_reorient.world.problem import load_problem
@@ -133,7 +134,9 @@ def test_unreachable_goal_is_no_solution(tmp_path):
     h = BOX[2] / 2
     # The table corner, 1.1 m from the base: beyond the Panda's reach.
     prob = _problem(tmp_path, [0.5, 0.1, h, 1, 0, 0, 0], [0.85, 0.55, h, 1, 0, 0, 0])
-    plan = solve_es(prob, SolverConfig(budget=20, max_grasps=2))
+    # Fewer grasps, so that the direct pair's IK search ends well inside the budget.
+    few = GraspConfig(n_surface_samples=150, hand_margin=0.005, pregrasp_distance=0.08)
+    plan = solve_es(prob, SolverConfig(budget=20, max_grasps=2, grasps=few))
     assert plan.status == "no_solution"
     assert plan.reason
     kinds = plan.stats["failures_by_kind"]

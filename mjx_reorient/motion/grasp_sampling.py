@@ -210,6 +210,19 @@ def surface_candidates(obj, cfg, tip_reach: float):
     pts = np.repeat(pts, cfg.n_rays, axis=0)
     n1 = np.repeat(n1, cfg.n_rays, axis=0)
     width, n2 = _surface_exits(mesh, pts, d)
+    if cfg.balance_rays:
+        # Second rays along the bisector of the first ray's two normals: across faces that are
+        # not parallel (triangular sections, cones, wedges) this is the line of best friction
+        # margin, which random directions in the cone rarely hit.
+        hit = width > 0
+        b = -n1[hit] + n2[hit]
+        norm = np.linalg.norm(b, axis=1)
+        ok = norm > 1e-9
+        b = b[ok] / norm[ok, None]
+        src, srcn = pts[hit][ok], n1[hit][ok]
+        w2, m2 = _surface_exits(mesh, src, b)
+        pts, n1 = np.concatenate([pts, src]), np.concatenate([n1, srcn])
+        d, width, n2 = np.concatenate([d, b]), np.concatenate([width, w2]), np.concatenate([n2, m2])
     p2 = pts + width[:, None] * d
     quality, in_cone = _pair_quality(obj, cfg, pts, p2, d, n1, n2)
     keep = (width >= cfg.min_width) & (width <= cfg.max_width) & in_cone & (quality > cfg.alpha)

@@ -142,6 +142,11 @@ class GraspConfig:
     n_rays: int = 3
     """Rays cast inwards per surface point: along the inward normal, then random directions
     inside the friction cone (these find the grasps across slanted faces, e.g. cones)."""
+    balance_rays: bool = False
+    """``"surface"`` sampler: after the first rays, cast one more from each contact along the
+    bisector of its two normals (the best friction margin across non-parallel faces; adds grasps
+    on triangular sections, cones and wedges). Off by default: the benchmarks of issue 9's
+    defaults were measured without it."""
     mu: float = 1.0
     """Friction coefficient; the friction cone's half angle is ``arctan(mu)``. The scene's objects
     have sliding friction 1.0 and the finger pads 1.2 (MuJoCo uses the larger); the quality

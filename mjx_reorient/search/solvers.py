@@ -57,6 +57,9 @@ class SolverConfig:
     """Seed of the planners and the candidate sampling."""
     sequence: SequenceConfig = field(default_factory=SequenceConfig)
     """Approach, lift and retreat distances; its planner settings are replaced by the fields above."""
+    grasps: grasplib.GraspConfig | None = None
+    """Grasp settings of ES's grasp table; None: the defaults with a hand margin 1 mm above the
+    planner's padding and the sequence's approach distance (:class:`GraspTable`)."""
     priority: PriorityConfig = field(default_factory=PriorityConfig)
     """Settings of the PCE/RPP-prioritized solvers (``anytime``, ``esce``); ES ignores them."""
 
@@ -223,7 +226,7 @@ def solve_es(problem: Problem, config: SolverConfig = SolverConfig()) -> Plan:
         ),
     )
     sq = Sequencer(problem, seq_cfg)
-    table = GraspTable(sq, seq_cfg.max_grasp_width)
+    table = GraspTable(sq, seq_cfg.max_grasp_width, config.grasps)
     cands = candidate_poses(
         problem.obj,
         problem.start_pose,
