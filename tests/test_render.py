@@ -180,3 +180,14 @@ def test_execute_video_is_a_real_mp4(plan_file, tmp_path):
     meta, frames = _decode(tmp_path / "x.mp4")
     assert tuple(meta["size"]) == (640, 480) and len(frames) > 30
     assert not (tmp_path / "x").exists()  # no folder of PNGs
+
+
+@pytest.mark.slow
+def test_solve_plot(tmp_path):
+    from mjx_reorient.world.problem import save_problem
+
+    problem_file = save_problem(box_problem(), tmp_path / "problem.json")
+    png = tmp_path / "anytime.png"
+    args = ["solve", problem_file, "--solver", "es", "--budget", "20", "--out", tmp_path / "p.json"]
+    assert main([str(a) for a in [*args, "--plot", png]]) == 0
+    assert png.is_file() and png.stat().st_size > 5000
