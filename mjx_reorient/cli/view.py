@@ -1,9 +1,10 @@
 """``mjx-reorient render | plot | view``: see a plan as a video and key-frame strip, its anytime
 curve as a PNG, or an interactive 3D page in the browser (viser).
 
-Exit codes: 0 written (``view``: served until Ctrl-C or ``--serve-for``), 2 bad input (a missing
-or invalid plan, a plan without a solution or without an anytime trace), 1 a ``--physics`` run
-that failed (the video is still written).
+Exit codes: 0 written (``view``: served until Ctrl-C or ``--serve-for``); 1 a plan that is invalid,
+has no solution or (``plot``) no anytime trace, or a ``--physics`` run that failed (the video is
+still written); 2 bad options. ``demo`` (registered by :mod:`mjx_reorient.cli.main`): 0 when its
+plan passes the check and the physics run, 1 otherwise.
 """
 
 from __future__ import annotations
@@ -112,6 +113,10 @@ def cmd_demo(args) -> int:
     from mjx_reorient.world.problem import SampleConfig
     from mjx_reorient.world.scene import Scene
 
+    from mjx_reorient.errors import InvalidConfig
+
+    if args.tries < 1 or args.budget <= 0 or args.screen_budget <= 0:
+        raise InvalidConfig("demo: --tries must be >= 1, --budget and --screen-budget > 0")
     out = Path(args.out)
     t0 = time.perf_counter()
     solver = args.solver or default_solver()
