@@ -102,7 +102,7 @@ def cmd_demo(args) -> int:
     import time
     from pathlib import Path
 
-    from mjx_reorient.errors import InvalidProblem, PlanningFailure
+    from mjx_reorient.errors import InvalidConfig, InvalidProblem, PlanningFailure
     from mjx_reorient.motion.check import check_plan
     from mjx_reorient.motion.problems import GraspableConfig, sample_graspable_problem
     from mjx_reorient.search.batch import PlanWriter
@@ -112,8 +112,6 @@ def cmd_demo(args) -> int:
     from mjx_reorient.viz.render import render_plan
     from mjx_reorient.world.problem import SampleConfig
     from mjx_reorient.world.scene import Scene
-
-    from mjx_reorient.errors import InvalidConfig
 
     if args.tries < 1 or args.budget <= 0 or args.screen_budget <= 0:
         raise InvalidConfig("demo: --tries must be >= 1, --budget and --screen-budget > 0")
