@@ -118,8 +118,8 @@ def test_page_screenshot_shows_the_robot(plan, problem, tmp_path):
             [CHROMIUM, "--headless", "--no-sandbox", "--disable-gpu", "--disable-quic",
              "--no-first-run", "--disable-background-networking", "--disable-component-update",
              "--disable-sync", f"--user-data-dir={tmp_path / 'chromium'}",
-             "--enable-unsafe-swiftshader", "--use-angle=swiftshader", "--window-size=1000,700",
-             "--virtual-time-budget=8000", f"--screenshot={shot}", f"http://127.0.0.1:{port}"],
+             "--enable-unsafe-swiftshader", "--use-angle=swiftshader", "--window-size=800,560",
+             "--virtual-time-budget=5000", f"--screenshot={shot}", f"http://127.0.0.1:{port}"],
             capture_output=True,
             timeout=180,
         )  # fmt: skip
