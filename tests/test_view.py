@@ -72,6 +72,36 @@ def test_candidates_best_first_and_absent(plan, problem):
         candidates_of(bad)
 
 
+def test_scrubbing_poses_the_bodies(plan, problem):
+    from mjx_reorient.viz.view import PlanView
+
+    view = PlanView(plan, problem, Scene(problem), fps=10)
+    server = view.serve("127.0.0.1", _free_port())
+    try:
+        fr, b = view.frames, view.scene.object_body
+        assert b in view._bodies and len(view._bodies) > 10  # the object, the Panda's links, ...
+        k = len(fr.times) // 2
+        view.slider.value = k
+        view.show(k)
+        assert np.allclose(view._bodies[b].position, fr.xpos[k, b])
+        assert np.allclose(view._bodies[b].wxyz, fr.xquat[k, b])
+        assert f"t = {fr.times[k]:.2f} s" in view.info.content
+        view.playing.value = True
+        view.wait(0.5)  # the play loop advances the timeline
+        assert int(view.slider.value) > k
+    finally:
+        server.stop()
+
+
+def test_view_refuses_a_plan_without_solution(problem):
+    from mjx_reorient.viz.view import PlanView
+
+    nosol = Plan(status="no_solution", reason="none", start_pose=problem.start_pose,
+                 goal_pose=problem.goal_pose)  # fmt: skip
+    with pytest.raises(InvalidPlan, match="nothing to view"):
+        PlanView(nosol, problem, Scene(problem))
+
+
 def _free_port() -> int:
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))

@@ -207,7 +207,7 @@ class PlanView:
 
     def _build(self) -> None:
         sv, m = self.server, self.model
-        sv.gui.configure_theme(dark_mode=True, show_share_button=False, control_layout="fixed")
+        sv.gui.configure_theme(dark_mode=True, show_share_button=False)
         sv.scene.set_up_direction("+z")
         sv.initial_camera.position = (1.35, -0.95, 0.95)
         sv.initial_camera.look_at = (0.45, 0.0, float(self.problem.table.height))
