@@ -20,15 +20,15 @@ $(STAMP): pyproject.toml
 install: $(STAMP) system-deps
 
 # Offscreen rendering needs OSMesa (Debian's libosmesa6); installed when missing and we are root.
-system-deps:
+system-deps: browser-deps
 	@if ! ldconfig -p | grep -q libOSMesa; then \
 	  if [ "$$(id -u)" = 0 ] && command -v apt-get >/dev/null; then \
 	    (apt-get update -qq && apt-get install -y -qq libosmesa6) >/dev/null 2>&1 || echo "warning: could not install libosmesa6; rendering is disabled"; \
 	  else echo "warning: libosmesa6 missing (apt-get install libosmesa6); rendering is disabled"; fi; \
 	fi
 
-# The browser test of `mjx-reorient view` (tests/test_view.py, marked slow) screenshots the page in
-# headless Chromium (Debian's chromium, ~100 MB): installed by `make test-slow` when missing and root.
+# The browser test of `mjx-reorient view` (tests/test_view.py) screenshots the page in headless
+# Chromium (Debian's chromium): installed with the system deps when missing and we are root.
 browser-deps:
 	@if ! command -v chromium >/dev/null; then \
 	  if [ "$$(id -u)" = 0 ] && command -v apt-get >/dev/null; then \
@@ -61,7 +61,7 @@ sweep: install $(LABELS)/train.npz
 test: install
 	$(PY) -m pytest -q
 
-test-slow: install browser-deps
+test-slow: install
 	$(PY) -m pytest -q -m slow
 
 format: install

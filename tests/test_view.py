@@ -1,7 +1,9 @@
 """``mjx-reorient view``: the viser page of a plan, screenshotted in headless Chromium.
 
-Chromium comes from Debian (``chromium``; ``make system-deps`` installs it). Where it is absent the
-browser test is skipped with that reason; the timeline and candidate tests need no browser.
+Chromium comes from Debian (``chromium``; ``make install`` / ``make system-deps`` installs it, so
+CI runs the test). Where it is absent the browser test is skipped with that reason; the other tests
+need no browser. The screenshot test took 17 s at load ~9 and 34-40 s at load 10-20 on this
+2-core machine.
 """
 
 from __future__ import annotations
@@ -120,7 +122,6 @@ def _wait_port(port: int, proc, timeout: float) -> None:
     raise AssertionError(f"nothing listens on port {port} after {timeout} s")
 
 
-@pytest.mark.slow
 @pytest.mark.skipif(CHROMIUM is None, reason="chromium is not installed (make system-deps)")
 def test_page_screenshot_shows_the_robot(plan, problem, tmp_path):
     path = save_plan(plan, tmp_path / "plan.json", problem)
