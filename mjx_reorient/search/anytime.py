@@ -20,9 +20,10 @@ Order of work, all inside the wall-clock budget ``config.budget`` measured from 
    is not planned (the PCE says it will not beat ``C``; real costs of shared segments only sharpen
    the estimate). The search ends when no chain is left or the budget runs out.
 4. *Multi-step* (``max_depth >= 2``): if the first pass found no plan, chains through two (up to
-   ``max_depth``) distinct intermediate candidates (the best ``multi_candidates``) are priced and
-   join the improvement queue, so they are planned when the PCE (and the real failures so far)
-   rank them above the remaining single-step chains.
+   ``max_depth``) distinct intermediate candidates (the best ``multi_candidates``, best-ranked
+   tuples first) are priced ``multi_batch`` tuples at a time before each choice, for as long as
+   there is no plan, and join the improvement queue, so they are planned when the PCE (and the
+   real failures so far) rank them above the remaining single-step chains.
 
 New work starts only until 95% of the budget: a segment not planned yet, or a grasp step (a pose's
 hand filter, a grasp selection with IK), is not started when less than half its median duration
@@ -145,22 +146,28 @@ class Search:
         gis = self.shared_grasps(k, self.goal_k, n) if g0s else []
         return [((k,), (g0, gi)) for g0 in g0s for gi in gis]
 
-    def multi_chains(self, depth: int, order: np.ndarray) -> list:
-        """Chains through ``depth`` distinct non-goal candidates of ``order``, with the
-        ``multi_grasps`` best grasps usable on both sides of each placement."""
+    def multi_tuples(self, order: np.ndarray):
+        """Candidate tuples ``(k_1, .., k_d)`` for chains of ``d = 2 .. max_depth`` distinct
+        intermediate poses among the best ``multi_candidates`` of ``order``, the best ranked
+        first (by the sum of their ranks)."""
+        pc = self.config.priority
+        rows = [int(k) for k in order if k != self.goal_k][: pc.multi_candidates]
+        rank = {k: i for i, k in enumerate(rows)}
+        for depth in range(2, pc.max_depth + 1):
+            tuples = list(itertools.permutations(rows, depth))
+            yield from sorted(tuples, key=lambda ks: sum(rank[k] for k in ks))
+
+    def multi_chains(self, ks: tuple[int, ...]) -> list:
+        """Chains through the intermediate candidates ``ks``, with the ``multi_grasps`` best
+        grasps usable on both sides of each placement."""
         n = self.config.priority.multi_grasps
-        rows = [int(k) for k in order if k != self.goal_k]
-        out = []
-        for ks in itertools.permutations(rows, depth):
-            path = ["start", *ks, self.goal_k]
-            sets = []
-            for a, b in itertools.pairwise(path):
-                sets.append(self.shared_grasps(a, b, n))
-                if not sets[-1]:
-                    break
-            if len(sets) == depth + 1 and all(sets):
-                out += [(ks, gs) for gs in itertools.product(*sets)]
-        return out
+        path = ["start", *ks, self.goal_k]
+        sets = []
+        for a, b in itertools.pairwise(path):
+            sets.append(self.shared_grasps(a, b, n))
+            if not sets[-1]:
+                return []
+        return [(tuple(ks), gs) for gs in itertools.product(*sets)]
 
     def chains_by_candidate(self) -> dict[int, np.ndarray]:
         """Indices of the single-step (and direct) chains in the book, by candidate row."""
@@ -342,12 +349,19 @@ def solve_anytime(
         rest = [c for k in order if int(k) not in reached for c in s.single_chains(int(k))]
         if rest:
             s.add(rest)
-        if s.best is None:
-            for depth in range(2, pc.max_depth + 1):
-                s.add(s.multi_chains(depth, order[: pc.multi_candidates + 1]))
+        # Multi-step chains join the queue a few candidate tuples at a time, before each choice,
+        # for as long as there is no plan (their grasp selections are the costly part).
+        pending = s.multi_tuples(order) if s.best is None else iter(())
+        exhausted = s.best is not None
         while True:
+            if s.best is None and not exhausted:
+                batch = list(itertools.islice(pending, pc.multi_batch))
+                exhausted = not batch
+                s.add([c for ks in batch for c in s.multi_chains(ks)])
             c = s.next_chain(pc.prune_slack)
             if c is None:
+                if s.best is None and not exhausted:
+                    continue
                 break
             s.try_chain(c)
     except OutOfTime:

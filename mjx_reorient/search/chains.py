@@ -58,11 +58,19 @@ class PriorityConfig:
     """Grasps per placement used for chains of two or more intermediate poses."""
     multi_candidates: int = 12
     """Chains of two or more intermediate poses use the best this many candidates by Q."""
+    multi_batch: int = 4
+    """Candidate tuples of multi-step chains priced before each choice while there is no plan."""
 
     def __post_init__(self):
         from mjx_reorient.errors import InvalidConfig
 
-        for name in ("grasps_per_pose", "tries_per_candidate", "multi_grasps", "multi_candidates"):
+        for name in (
+            "grasps_per_pose",
+            "tries_per_candidate",
+            "multi_grasps",
+            "multi_candidates",
+            "multi_batch",
+        ):
             if getattr(self, name) < 1:
                 raise InvalidConfig(f"{name} must be >= 1, got {getattr(self, name)}")
         if not 0 <= self.max_depth <= 3:
