@@ -4,9 +4,13 @@ A scene is ``sample_problem(seed, object_name=...)`` with a library object drawn
 seed) from an object list. Its *object poses* are the problem's start pose followed by the
 reorientation candidate set (``candidate_poses``: ``m`` stable normals x ``n`` yaws at the
 start's xy, then the goal pose), i.e. every pose ES ever holds or sets the object at. Each pose
-has its *usable grasps*: the grasp planner's object grasps (``AntipodalGraspPlanner``) posed
-there by ``posed_grasps`` (hand collision-free at the grasp and along the approach) and no wider
-than ``SequenceConfig.max_grasp_width``, exactly the filter of ES's ``GraspTable``.
+has its *usable grasps*, the ones a solver would price there: the object's grasps filtered at
+the pose by ES's :class:`~mjx_reorient.motion.grasp_filter.PoseFilter` (hand free of the table,
+the clutter and the object along the approach, no wider than ``SequenceConfig.max_grasp_width``)
+and kept only where collision-free IK exists, the best ``per_pose`` of each pose and the best
+``per_pair`` of each pose pair of ES's sequences (reachable at both ends), as ES's
+``GraspTable.top`` selects them. Grasps the solver never uses (no IK at their pose) are not
+labelled: their failures would teach the PCE a cost no solver ever asks for.
 
 A query is one segment of :class:`~mjx_reorient.motion.sequence.Sequencer`:
 
@@ -61,6 +65,10 @@ class SceneSet:
         m, n: the candidate set's normals and yaws (the solver's defaults: 5 x 6).
         max_grasp_width: widest usable grasp [m].
         hand_margin: the grasp filter's hand padding [m] (ES: the checker's padding + 1 mm).
+        pregrasp_distance: the straight approach [m] the hand must be free along (ES's).
+        per_pose: grasps kept per pose: the best by quality with collision-free IK there.
+        per_pair: grasps kept per pose pair of ES's sequences (start-candidate, candidate-goal):
+            the best free at both poses and reachable at both (``SolverConfig.max_grasps``).
     """
 
     def __init__(
@@ -72,16 +80,23 @@ class SceneSet:
         n: int = 6,
         max_grasp_width: float = 0.07,
         hand_margin: float = 0.005,
+        pregrasp_distance: float = 0.08,
+        per_pose: int = 12,
+        per_pair: int = 6,
     ):
         from mjx_reorient.motion import grasps as grasplib
+        from mjx_reorient.motion.grasp_filter import PoseFilter
         from mjx_reorient.world.placements import candidate_poses
         from mjx_reorient.world.problem import SampleConfig, sample_problem
 
         objects = list(objects)
         if not objects:
             raise InvalidConfig("objects: the object list is empty")
-        gcfg = grasplib.GraspConfig(hand_margin=hand_margin)
-        planner = grasplib.AntipodalGraspPlanner(gcfg)
+        if per_pose < 1 or per_pair < 1:
+            raise InvalidConfig(f"per_pose and per_pair must be >= 1, got {per_pose}, {per_pair}")
+        # ES's grasp settings (search.solvers.GraspTable): the hand must be free along the
+        # sequence's longest straight move at a grasp.
+        gcfg = grasplib.GraspConfig(hand_margin=hand_margin, pregrasp_distance=pregrasp_distance)
         self.scenes: list[_SceneInfo] = []
         for s in scene_seeds:
             name = objects[int(np.random.default_rng([int(s), 7]).integers(len(objects)))]
@@ -90,12 +105,28 @@ class SceneSet:
                 prob.obj, prob.start_pose, prob.goal_pose, prob.table.height, m, n, seed=int(s)
             )
             poses = np.concatenate([np.asarray(prob.start_pose, float)[None], cands])
-            gs = planner.object_grasps(prob.obj)
+            pf = PoseFilter(prob, config=gcfg)
+            gs = pf.grasps
+            narrow = np.asarray(gs.width) <= max_grasp_width
+            free = [pf.free(p) for p in poses]
             usable = np.zeros((len(poses), len(gs)), bool)
+            # The grasps a solver prices: per pose the best reachable ones (free hand and
+            # collision-free IK there), and per pose pair of ES's sequences (start-candidate,
+            # candidate-goal) the best reachable at both ends, ranked as ES ranks them.
             for k, p in enumerate(poses):
-                posed = grasplib.posed_grasps(prob, prob.obj, p, gs, gcfg)
-                usable[k, np.asarray(posed.index, int)] = True
-            usable &= np.asarray(gs.width)[None] <= max_grasp_width
+                mask, quality = free[k]
+                usable[k, pf.select(p, mask & narrow, quality, per_pose)] = True
+            goal = len(poses) - 1
+            pairs = [(0, c) for c in range(1, goal + 1)] + [(c, goal) for c in range(1, goal)]
+            base = np.maximum(np.asarray(gs.quality), 1e-12)
+            for a, b in pairs:
+                mask = free[a][0] & free[b][0] & narrow
+                if not mask.any():
+                    continue
+                rank = base * (free[a][1] / base) * (free[b][1] / base)
+                rows = pf.select(poses[a], mask, rank, per_pair, poses=(poses[b],))
+                usable[a, rows] = True
+                usable[b, rows] = True
             self.scenes.append(
                 _SceneInfo(
                     prob,
