@@ -143,3 +143,48 @@ def test_reward_and_best_pairs():
     assert list(ok) == [True, False, True] and list(pair) == [0, 2, 3]
     pr = pseudo_reward(entry, seg, 15.0)
     assert np.argmax(pr) == 2 and pr[1] == pytest.approx(-3.0)
+
+
+def test_stage2_kill_and_resume_is_identical(tmp_path):
+    """Killed after a checkpoint and started again, stage II ends with the same weights."""
+    from mjx_reorient.learn import dqn
+    from mjx_reorient.learn.run import Interrupted, RunContext
+
+    entries, rewards = toy_pool(n_problems=3)
+    cfg = TrainConfig(
+        rpp=TINY,
+        dqn=DQNConfig(
+            episodes=24,
+            eps_decay_episodes=20,
+            batch=4,
+            warmup=4,
+            log_every=4,
+            ckpt_every=8,
+            replay_size=64,
+            target_update=5,
+        ),
+    )
+    whole = dqn.train_rpp(
+        cfg,
+        None,
+        RunContext(tmp_path / "a", show_progress=False, tensorboard=False),
+        pool=entries,
+        rewards=rewards,
+    )
+    with pytest.raises(Interrupted):
+        dqn.train_rpp(
+            cfg,
+            None,
+            RunContext(tmp_path / "b", show_progress=False, tensorboard=False, stop_after=12),
+            pool=entries,
+            rewards=rewards,
+        )
+    resumed = dqn.train_rpp(
+        cfg,
+        None,
+        RunContext(tmp_path / "b", show_progress=False, tensorboard=False),
+        pool=entries,
+        rewards=rewards,
+    )
+    for x, y in zip(jax.tree.leaves(whole), jax.tree.leaves(resumed), strict=True):
+        np.testing.assert_array_equal(np.asarray(x), np.asarray(y))

@@ -285,12 +285,12 @@ def train_rpp(cfg: TrainConfig, pce, run, pool: list[Entry] | None = None, rewar
     if ck.latest_step(STAGE) is not None:
         state, start, _, _ = ck.restore(STAGE, learner.checkpoint_state(key))
         key = learner.load_state(dict(state))
-    rng = np.random.default_rng([cfg.seed, 2, start])
     log = run.logger(STAGE, resume_step=start)
     recent: list[float] = []
     losses: list[float] = []
     done_here = 0
     for ep in run.progress(STAGE, d.episodes, initial=start):
+        rng = np.random.default_rng([cfg.seed, 2, ep])  # per episode: a resumed run is identical
         eps = epsilon(ep, d.eps_start, d.eps_end, d.eps_decay_episodes)
         e = int(rng.integers(len(pool)))
         key, k_act = jax.random.split(key)

@@ -195,12 +195,12 @@ def refine(cfg: TrainConfig, pce, rpp_params, run, pool: list[Entry] | None = No
         n_seg = int(state["n_seg"])
         if pce is not None:
             pce = type(pce).from_tree(state["pce"], pce.network())
-    rng = np.random.default_rng([cfg.seed, 3, start])
     log = run.logger(STAGE, resume_step=start)
     seqs: dict[int, Sequencer] = {}
     pce_loss = float("nan")
     done_here = 0
     for ep in run.progress(STAGE, rc.episodes, initial=start):
+        rng = np.random.default_rng([cfg.seed, 3, ep])
         e = int(rng.integers(len(pool)))
         entry = pool[e]
         key, k_act = jax.random.split(key)
