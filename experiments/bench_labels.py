@@ -37,7 +37,7 @@ import mjx_reorient.xla_flags  # noqa: F401  (before jax: the CPU XLA flag, only
 # isort: split
 import jax
 import numpy as np
-from scipy.stats import spearmanr
+from scipy.stats import ks_2samp, spearmanr
 
 from mjx_reorient.batch import batched_planner as bp
 from mjx_reorient.batch import labels
@@ -221,9 +221,13 @@ def tail_demo(n: int, batch: int, repeats: int) -> dict:
             "max_iterations": int(r.iterations.max()),
         }
     a, b = results["uncompacted"], results["compacted"]
-    out["same_labels"] = bool(
-        all(np.array_equal(getattr(a, k), getattr(b, k)) for k in ("success", "iterations", "cost"))
-    )
+    out["differ"] = {
+        k: int(np.sum(getattr(a, k) != getattr(b, k)))
+        for k in ("success", "status", "iterations", "lengths", "path_len", "cost")
+    }
+    out["max_path_diff"] = float(np.abs(a.paths - b.paths).max())
+    out["mean_cost"] = [float(a.cost.mean()), float(b.cost.mean())]
+    out["cost_ks_pvalue"] = float(ks_2samp(a.cost, b.cost).pvalue)
     out["rrt_speedup"] = out["uncompacted"]["rrt_s_median"] / out["compacted"]["rrt_s_median"]
     return out
 
