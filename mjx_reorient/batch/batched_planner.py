@@ -20,7 +20,8 @@ Contract (what the label pipeline calls)::
   planner's own checker and padding; :func:`~mjx_reorient.batch.validation.audit_paths` has
   MuJoCo C audit a sample of them.
 * A query's result depends only on the seed, its id, its start/goal and its context, not on the
-  batch, the other queries, the compaction or the number of devices.
+  batch, the other queries, the compaction or the number of devices (up to float32 round-off of
+  the waypoints where the batch shape changes, see :mod:`~mjx_reorient.batch.rrt`).
 
 Every collision check goes through one batched :class:`~mjx_reorient.batch.backends.CheckFn`
 (:mod:`~mjx_reorient.batch.backends`). A call runs these jitted stages on the device(s):

@@ -15,7 +15,10 @@ what its own slots need instead of a full batch's tree operations.
 
 A query's result depends only on its key (``fold_in(key, query_id)``), its start/goal and its
 context, not on its slot or the batch size: compaction moves slots, never changes them, so the
-compacted planner returns exactly the paths of the uncompacted one.
+compacted planner takes the same decisions (iterations, waypoints) as the uncompacted one; the
+waypoints agree to float32 round-off (XLA may evaluate a row's arithmetic differently at another
+batch shape), which can move a path's 0.05 rad resampled length by a step (BENCHMARKS.md: 17 of
+2,048 costs).
 """
 
 from __future__ import annotations
