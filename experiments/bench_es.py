@@ -55,16 +55,18 @@ def main() -> None:
     ap.add_argument("--planner", default="rrtconnect")
     ap.add_argument("--problems", choices=("graspable", "unrestricted"), default="graspable")
     ap.add_argument(
-        "--balance-rays", action="store_true", help="GraspConfig.balance_rays for ES's grasps"
+        "--no-balance-rays",
+        action="store_true",
+        help="ES's grasps without GraspConfig.balance_rays",
     )
     ap.add_argument("--out", default="out/bench_es.json")
     args = ap.parse_args()
     out_dir = Path(args.out).with_suffix("")
     out_dir.mkdir(parents=True, exist_ok=True)
     grasps_cfg = None
-    if args.balance_rays:
+    if args.no_balance_rays:
         grasps_cfg = GraspConfig(
-            hand_margin=DEFAULT_PADDING + 0.001, pregrasp_distance=0.08, balance_rays=True
+            hand_margin=DEFAULT_PADDING + 0.001, pregrasp_distance=0.08, balance_rays=False
         )
     rows = []
     for seed in args.seeds:

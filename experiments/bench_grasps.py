@@ -157,10 +157,14 @@ def main() -> None:
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--no-clutter", action="store_true", help="skip the 5-clutter runs")
     ap.add_argument("--time-every", type=int, default=4, help="full timing on every n-th pose")
-    ap.add_argument("--balance-rays", action="store_true", help="GraspConfig.balance_rays (new)")
+    ap.add_argument(
+        "--no-balance-rays",
+        action="store_true",
+        help="new generator without GraspConfig.balance_rays",
+    )
     ap.add_argument("--out", default="out/bench_grasps.json")
     args = ap.parse_args()
-    cfg = grasps.GraspConfig(balance_rays=args.balance_rays)
+    cfg = grasps.GraspConfig(balance_rays=not args.no_balance_rays)
     legacy_cfg = grasps.GraspConfig.legacy()
     names = args.objects or objects.library_names()
     rows, gen = [], []

@@ -454,7 +454,7 @@ def test_balanced_rays_find_grasps_across_a_triangular_section():
     """Faces 120 deg apart: random directions in the cone rarely give a line 30 deg off both
     normals; the bisector ray does, and its grasps stay antipodal."""
     obj = objects.load_library_object("prism_03")  # a triangular prism
-    plain = grasps.GraspConfig(n_surface_samples=400)
+    plain = grasps.GraspConfig(n_surface_samples=400, balance_rays=False)
     balanced = dataclasses.replace(plain, balance_rays=True)
     a = grasps.AntipodalGraspPlanner(plain)._compute(obj)
     b = grasps.AntipodalGraspPlanner(balanced)._compute(obj)

@@ -142,11 +142,10 @@ class GraspConfig:
     n_rays: int = 3
     """Rays cast inwards per surface point: along the inward normal, then random directions
     inside the friction cone (these find the grasps across slanted faces, e.g. cones)."""
-    balance_rays: bool = False
+    balance_rays: bool = True
     """``"surface"`` sampler: after the first rays, cast one more from each contact along the
     bisector of its two normals (the best friction margin across non-parallel faces; adds grasps
-    on triangular sections, cones and wedges). Off by default: the benchmarks of issue 9's
-    defaults were measured without it."""
+    on triangular sections, cones and wedges)."""
     mu: float = 1.0
     """Friction coefficient; the friction cone's half angle is ``arctan(mu)``. The scene's objects
     have sliding friction 1.0 and the finger pads 1.2 (MuJoCo uses the larger); the quality
@@ -212,7 +211,9 @@ class GraspConfig:
     def legacy(**overrides) -> GraspConfig:
         """The generator before issue 9: ``"hull"`` sampler, 8 approaches, one 10 mm depth,
         200 grasps per object chosen by quality before any per-pose filter."""
-        base = dict(sampler="hull", n_approach=8, finger_depths=(0.010,), max_grasps=200)
+        base = dict(
+            sampler="hull", n_approach=8, finger_depths=(0.010,), max_grasps=200, balance_rays=False
+        )
         base.update(overrides)
         return GraspConfig(**base)
 

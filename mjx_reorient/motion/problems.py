@@ -30,11 +30,13 @@ class GraspableConfig:
     """How each candidate problem is drawn (objects, clutter, placement)."""
     grasp: grasplib.GraspConfig = field(
         default_factory=lambda: grasplib.GraspConfig(
-            hand_margin=DEFAULT_PADDING + 0.001, pregrasp_distance=0.08
+            hand_margin=DEFAULT_PADDING + 0.001, pregrasp_distance=0.08, balance_rays=False
         )
     )
     """Grasp settings of the test; the default matches ES's (hand margin 1 mm above the
-    planner's 4 mm collision padding, the sequence's 8 cm straight approach)."""
+    planner's 4 mm collision padding, the sequence's 8 cm straight approach) without the
+    bisector rays: the test the problem sets of BENCHMARKS.md (issue 9) were drawn with; a
+    problem it accepts has grasps under the default settings too."""
     restricted: bool = True
     """False: return ``sample_problem(seed)`` unchanged (the unrestricted sampler)."""
     max_tries: int = 50
