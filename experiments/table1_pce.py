@@ -6,15 +6,15 @@ scenes and objects.
         --real-n 40 \\
         --out experiments/results/2026-12-15/table1
 
-PCE figures: ``learn.pce_eval.eval_pce`` on the ``test`` split of each labels folder (the model's
-encoding; feasible iff ``m_hat`` < the model's threshold), timed on the exported numpy forward and
-on a jitted JAX forward (single segment and one batched call over the whole split; medians of
-``--repeats`` calls). Real planning, in the same run: ``experiments/labels_vs_sequencer.py`` plans
-``--real-n`` solver-domain segment queries one at a time with ``motion.sequence.Sequencer`` (mink
-IK + OMPL, the solvers' own planner) and its seconds / query are the baseline (``--real-n 0``
-reuses ``<out>/real_planning.json``); the labels' own batched wall time per label (from
-``metadata.json``) is given beside it. Writes ``<out>/table1.csv``, ``<out>/table1.png`` and the
-``table1`` section of ``RESULTS.md``.
+PCE figures: ``learn.pce_eval.eval_pce`` on the ``test`` split of each labels folder (re-encoded
+from its stored tcp poses with the model's encoding; feasible iff ``m_hat`` < the model's
+threshold), timed on the exported numpy forward and on a jitted JAX forward (single segment and
+one batched call over the whole split; medians of ``--repeats`` calls). Real planning, in the same
+run: ``experiments/labels_vs_sequencer.py`` plans ``--real-n`` solver-domain segment queries one
+at a time with ``motion.sequence.Sequencer`` (mink IK + OMPL, the solvers' own planner) and its
+seconds / query are the baseline (``--real-n 0`` reuses ``<out>/real_planning.json``); the labels'
+own batched wall time per label (from ``metadata.json``) is given beside it. Writes
+``<out>/table1.csv``, ``<out>/table1.png`` and the ``table1`` section of ``RESULTS.md``.
 """
 
 from __future__ import annotations
@@ -42,9 +42,9 @@ def evaluate(model_path: Path, labels: Path, repeats: int) -> dict:
     from mjx_reorient.learn.pce_eval import eval_pce, load_pce_data
 
     model = load_model(model_path)
-    data = load_pce_data(labels, "test")
-    if data.x.shape[1] != model.input_dim or data.encoding != model.encoding:
-        data = load_pce_data(labels, "test", model.encoding)
+    # Always re-encoded from the stored tcp poses with today's code: older label sets store x of
+    # the same encoding name with another angle wrap (out/labels_random_eu: up to 2 pi off).
+    data = load_pce_data(labels, "test", model.encoding)
     ev = eval_pce(model.pce, data, model.feasible_threshold, "numpy", repeats).to_dict()
     import jax
 
@@ -134,6 +134,7 @@ def main(argv=None) -> int:
     plt.close(fig)
 
     cmd = "python experiments/table1_pce.py " + " ".join(argv or sys.argv[1:])
+    rel_out = out.relative_to(ROOT) if out.is_relative_to(ROOT) else out
     rel = model.relative_to(ROOT) if model.is_relative_to(ROOT) else model
     lines = [
         "### Table I: Path Cost Estimator",
@@ -160,13 +161,16 @@ def main(argv=None) -> int:
     if real:
         lines += [
             "",
-            f"Real planning (baseline, same run): `experiments/labels_vs_sequencer.py --n "
+            "Real planning (baseline, "
+            + ("this run" if args.real_n > 0 else f"cached in `{rel_out}/real_planning.json`")
+            + "): `experiments/labels_vs_sequencer.py --n "
             f"{real['n_queries']}` planned {real['n_compared']} segment queries with the "
             f"Sequencer (mink IK + OMPL) in {real['seconds']['sequencer']:.1f} s: "
             f"**{real['s_per_query'] * 1e3:.0f} ms per query** (paper: {PAPER['real_s']} s); "
             f"the batched labeller needed {rows[0]['labels_s_per_label'] * 1e3:.0f} ms per label "
-            "(its metadata). Against the PCE's batched prediction that is a factor of "
-            f"{real['s_per_query'] * 1e3 / rows[0]['ms_per_prediction']:.0f}.",
+            "(its metadata). A PCE prediction is "
+            f"{real['s_per_query'] * 1e3 / rows[0]['ms_single']:,.0f} times faster single and "
+            f"{real['s_per_query'] * 1e3 / rows[0]['ms_per_prediction']:,.0f} times batched.",
         ]
     for tgt in rows:
         if "unseen" not in tgt["split"]:

@@ -180,6 +180,8 @@ def run_case(case, solver: str, budget: float, model: Path, out: Path) -> dict:
         "process_s": r["process_s"],
         "check_s": check_s,
         "scene_file_note": scene_note,
+        "setup_s": (plan.get("stats") or {}).get("setup_s"),
+        "depth": (plan.get("stats") or {}).get("depth"),
         "anytime": plan.get("anytime") or [],
         "reason": plan.get("reason", ""),
     }
@@ -209,6 +211,9 @@ def summarize(rows: list[dict]) -> dict:
             "success_pct": 100.0 * len(ok) / len(rs),
             "first_s": _med([r["first_solution_s"] for r in ok]),
             "first_disk_s": _med([r["first_on_disk_s"] for r in ok]),
+            "setup_s": _med([r.get("setup_s") for r in rs]),
+            "ok_vs_es": sum(1 for r in ok if r["case"] in es),
+            "n_es": len(es),
             "total_s": _med([r["solver_time_s"] for r in rs]),
             "cost_median": _med([r["cost"] for r in ok]),
             "cost_mean": statistics.fmean([r["cost"] for r in ok]) if ok else math.nan,
@@ -238,19 +243,22 @@ def markdown(summary: dict, rows: list[dict], title: str, cmd: str, model: Path,
         )
         + ". Success = solved "
         "**and** passes `check_plan`. Times: medians over the successes; total = the solver's "
-        "own clock (median over all cases); cost = 10 * sum m (median over successes); cost / ES "
+        "own clock (median over all cases); setup = the solver's grasp table and scene set-up "
+        "before its search (plan stats, median over all cases); cost = 10 * sum m (median over successes); cost / ES "
         "= median of per-case ratios over cases both solved.",
         "",
-        "| solver | success | first plan (solver) | first plan on disk (process) | total "
-        "| cost | cost / ES | solved with reorientation | paper: success / time / cost |",
-        "|---|---|---|---|---|---|---|---|---|",
+        "| solver | success | success on cases ES solved | first plan (solver) | of it: setup "
+        "| first plan on disk (process) | total | cost | cost / ES | solved with reorientation "
+        "| paper: success / time / cost |",
+        "|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for s, v in summary.items():
         p = PAPER[s] if paper else None
         lines.append(
             f"| {LABEL[s]} | {v['n_success']}/{v['n']} ({v['success_pct']:.0f}%)"
             f"{' [' + str(v['n_check_failed']) + ' failed check]' if v['n_check_failed'] else ''}"
-            f" | {_f(v['first_s'])} s | {_f(v['first_disk_s'])} s | {_f(v['total_s'], '{:.1f}')} s"
+            f" | {v['ok_vs_es']}/{v['n_es']} | {_f(v['first_s'])} s | {_f(v['setup_s'])} s"
+            f" | {_f(v['first_disk_s'])} s | {_f(v['total_s'], '{:.1f}')} s"
             f" | {_f(v['cost_median'], '{:.0f}')} | {_f(v['cost_vs_es_median'], '{:.3f}')} "
             f"(n={v['n_vs_es']}) | {v['n_reorient']} | "
             + (f"{p[0]:.0f}% / {p[1]} s / {p[2]:.0f} |" if p else "— |")
@@ -319,6 +327,10 @@ def main(argv=None) -> int:
                 continue
             b = args.budget_es if s == "es" else args.budget
             r = run_case(case, s, b, model, out)
+            if "setup_s" not in r:  # rows cached before the field existed: from the plan
+                pp = out / "plans" / f"{case[0]}_{s}.plan.json"
+                st = json.loads(pp.read_text()).get("stats", {}) if pp.exists() else {}
+                r["setup_s"], r["depth"] = st.get("setup_s"), st.get("depth")
             rows.append(r)
             print(
                 f"{case[0]:>14} {s:>8}: {r['status']} check={r['check_ok']} cost={r['cost']} "
@@ -328,7 +340,7 @@ def main(argv=None) -> int:
     if not rows:
         print("no results yet")
         return 0
-    keys = [k for k in rows[0] if k != "anytime"] + ["anytime"]
+    keys = list(dict.fromkeys(k for r in rows for k in r if k != "anytime")) + ["anytime"]
     with (out / "table2.csv").open("w", newline="") as f:
         w = csv.DictWriter(f, fieldnames=keys)
         w.writeheader()
