@@ -467,3 +467,25 @@ def test_balanced_rays_find_grasps_across_a_triangular_section():
     cos = np.cos(np.arctan(plain.mu)) - 1e-9
     assert np.all(np.einsum("ij,ij->i", line, -n1) >= cos)
     assert np.all(np.einsum("ij,ij->i", line, n2) >= cos)
+
+
+def test_object_grasps_disk_cache(tmp_path, monkeypatch):
+    """A new process reads an object's grasps from disk; a corrupt entry is searched again."""
+    monkeypatch.setenv("MJX_REORIENT_CACHE", str(tmp_path))
+    obj = objects.load_library_object("box_02")
+    cfg = grasps.GraspConfig(seed=7)
+    grasps._OBJECT_CACHE.clear()
+    first = grasps.AntipodalGraspPlanner(cfg).object_grasps(obj)
+    (entry,) = (tmp_path / "grasps").glob("*.npz")
+    grasps._OBJECT_CACHE.clear()  # as in a new process
+    again = grasps.AntipodalGraspPlanner(cfg).object_grasps(obj)
+    for field in ("tcp", "width", "quality", "contacts", "index"):
+        np.testing.assert_array_equal(getattr(first, field), getattr(again, field))
+    entry.write_bytes(b"not an npz")
+    grasps._OBJECT_CACHE.clear()
+    redone = grasps.AntipodalGraspPlanner(cfg).object_grasps(obj)
+    np.testing.assert_array_equal(first.tcp, redone.tcp)
+    assert entry.stat().st_size > 100  # rewritten
+    monkeypatch.setenv("MJX_REORIENT_CACHE", "off")
+    grasps._OBJECT_CACHE.clear()
+    assert len(grasps.AntipodalGraspPlanner(cfg).object_grasps(obj)) == len(first)

@@ -32,6 +32,7 @@ from functools import cache
 import mujoco
 import numpy as np
 
+from mjx_reorient import diskcache
 from mjx_reorient.errors import InvalidConfig
 from mjx_reorient.geometry import check_pose, invert, pose_to_matrix
 from mjx_reorient.motion import grasp_sampling as sampling
@@ -580,6 +581,9 @@ class GraspPlanner(abc.ABC):
         """Grasps of ``obj`` in the object frame, sorted by quality (descending)."""
 
 
+_GRASP_CACHE_FORMAT = "mjx_reorient.grasps/1"
+"""Bumped whenever the grasp search changes, so stale on-disk entries are not reused."""
+_GRASP_FIELDS = ("tcp", "width", "quality", "contacts", "index")
 _OBJECT_CACHE: OrderedDict[tuple, GraspSet] = OrderedDict()
 _OBJECT_CACHE_SIZE = 256
 _CHECKER_CACHE: OrderedDict[tuple, tuple] = OrderedDict()
@@ -626,12 +630,28 @@ class AntipodalGraspPlanner(GraspPlanner):
         if hit is not None:
             _OBJECT_CACHE.move_to_end(key)
             return hit
-        result = self._compute(obj)
+        result = self._cached_compute(obj)
         for arr in (result.tcp, result.width, result.quality, result.contacts, result.index):
             arr.flags.writeable = False
         _OBJECT_CACHE[key] = result
         while len(_OBJECT_CACHE) > _OBJECT_CACHE_SIZE:
             _OBJECT_CACHE.popitem(last=False)
+        return result
+
+    def _cached_compute(self, obj: objlib.ObjectModel) -> GraspSet:
+        """:meth:`_compute`, through the on-disk cache (:mod:`mjx_reorient.diskcache`): the grasps
+        of an object take seconds to find and depend only on the object and the config, so a
+        new process (a ``solve``) reads them instead of searching again."""
+        h = hashlib.sha256(_GRASP_CACHE_FORMAT.encode())
+        h.update(_fingerprint(obj).encode())
+        h.update(repr(self.config).encode())
+        h.update(repr(hand_geometry()).encode())
+        path = diskcache.cache_dir() / "grasps" / f"{h.hexdigest()}.npz"
+        z = diskcache.read_npz(path, _GRASP_FIELDS)
+        if z is not None and len({len(v) for v in z.values()}) == 1:
+            return GraspSet(**z)
+        result = self._compute(obj)
+        diskcache.write_npz(path, **{k: getattr(result, k) for k in _GRASP_FIELDS})
         return result
 
     def _compute(self, obj: objlib.ObjectModel) -> GraspSet:

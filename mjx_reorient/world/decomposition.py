@@ -9,16 +9,15 @@ at most ``max_vertices`` vertices by keeping a subset of its own vertices (the p
 grows).
 
 CoACD takes seconds, so results are cached by a hash of the scaled mesh and the settings, in
-:func:`cache_dir` (``$MJX_REORIENT_CACHE``, else ``$XDG_CACHE_HOME/mjx_reorient``, else
-``~/.cache/mjx_reorient``), under ``coacd/<sha256>.npz``. A cache that cannot be written is skipped.
+:func:`mjx_reorient.diskcache.cache_dir` (``$MJX_REORIENT_CACHE``, else
+``$XDG_CACHE_HOME/mjx_reorient``, else ``~/.cache/mjx_reorient``), under ``coacd/<sha256>.npz``. A
+cache that cannot be written is skipped.
 """
 
 from __future__ import annotations
 
 import hashlib
 import json
-import os
-import tempfile
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
@@ -26,6 +25,7 @@ import numpy as np
 import trimesh
 from scipy.spatial import ConvexHull, HalfspaceIntersection, QhullError
 
+from mjx_reorient.diskcache import cache_dir, read_npz, write_npz
 from mjx_reorient.errors import InvalidConfig, InvalidMesh
 
 __all__ = [
@@ -91,15 +91,6 @@ class DecompositionConfig:
         for name in names + ("max_faces",):
             if getattr(self, name) < 1:
                 raise InvalidConfig(f"{name}: must be >= 1, got {getattr(self, name)}")
-
-
-def cache_dir() -> Path:
-    """Directory of the on-disk caches (``$MJX_REORIENT_CACHE`` overrides the default)."""
-    env = os.environ.get("MJX_REORIENT_CACHE")
-    if env:
-        return Path(env).expanduser()
-    xdg = os.environ.get("XDG_CACHE_HOME")
-    return (Path(xdg).expanduser() if xdg else Path.home() / ".cache") / "mjx_reorient"
 
 
 def _farthest_points(points: np.ndarray, k: int) -> np.ndarray:
@@ -226,25 +217,17 @@ def _key(
 
 
 def _read_cache(path: Path) -> list[np.ndarray] | None:
-    try:
-        with np.load(path) as z:
-            verts, counts = z["vertices"], z["counts"]
-    except (OSError, KeyError, ValueError):
+    z = read_npz(path, ("vertices", "counts"))
+    if z is None:
         return None
+    verts, counts = z["vertices"], z["counts"]
     if counts.sum() != len(verts) or len(counts) == 0:
         return None
     return np.split(verts, np.cumsum(counts)[:-1])
 
 
 def _write_cache(path: Path, pieces: list[np.ndarray]) -> None:
-    try:
-        path.parent.mkdir(parents=True, exist_ok=True)
-        fd, tmp = tempfile.mkstemp(dir=path.parent, suffix=".tmp")
-        with os.fdopen(fd, "wb") as f:
-            np.savez(f, vertices=np.concatenate(pieces), counts=[len(p) for p in pieces])
-        os.replace(tmp, path)  # atomic: a concurrent reader sees the old file or the new one
-    except OSError:
-        pass  # an unwritable cache only costs time
+    write_npz(path, vertices=np.concatenate(pieces), counts=np.array([len(p) for p in pieces]))
 
 
 def _run_coacd(mesh: trimesh.Trimesh, cfg: DecompositionConfig) -> list[np.ndarray]:
