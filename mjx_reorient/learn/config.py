@@ -204,6 +204,10 @@ class RefineConfig:
     """PCE gradient steps after each batch of collected segments."""
     pce_finetune_every: int = 10
     """Episodes between PCE fine-tuning rounds."""
+    pce_rehearsal: float = 4.0
+    """Stage I labels mixed into each fine-tuning round, as a multiple of the real segments
+    collected so far (drawn afresh each round); 0 fine-tunes on the real segments alone, which
+    on a few dozen segments makes the PCE forget the labels' scenes."""
     n_pairs: int = 2
     """Grasp pairs of the chosen candidate planned for real (cheapest by PCE first); the first
     feasible one is executed."""

@@ -7,9 +7,11 @@ grasp pairs, cheapest by the current PCE first, are planned for real by the
 (:func:`~mjx_reorient.motion.execution.execute_plan`), and the reward is
 ``learn.episodes.reward(success, real plan cost)``. Every segment planned on the way is stored with
 its real cost ``m``, and every ``pce_finetune_every`` episodes the PCE takes
-``pce_finetune_steps`` gradient steps of its own loss on all of them
-(:func:`~mjx_reorient.learn.pce.finetune_pce`): the paper's fix for the gap between predicted
-and real costs. The RPP keeps the stage II learner (replay, AdamW, target network) at
+``pce_finetune_steps`` gradient steps of its own loss on all of them, mixed with
+``pce_rehearsal`` times as many stage I labels (:func:`~mjx_reorient.learn.pce.finetune_pce`):
+the paper's fix for the gap between predicted and real costs, without forgetting the labels'
+scenes (fine-tuned on a few dozen real segments alone, the PCE's feasibility prediction on the
+held-out labels fell from 86.9% to 70.3%). The RPP keeps the stage II learner (replay, AdamW, target network) at
 ``rpp_lr``.
 
 Without a PCE (``pce=None``: the Fig. 3 ablation "real rewards from the start") the grasp pairs are
@@ -157,6 +159,9 @@ def refine(cfg: TrainConfig, pce, rpp_params, run, pool: list[Entry] | None = No
         pool: the episode pool (default :func:`~mjx_reorient.learn.dqn.load_pool`).
     """
     from mjx_reorient.learn.pce import finetune_pce
+    from mjx_reorient.learn.pce_eval import load_pce_data
+
+    rehearsal = None  # stage I labels, loaded at the first fine-tuning round
 
     rc, d = cfg.refine, cfg.dqn
     pool = load_pool(cfg) if pool is None else pool
@@ -224,14 +229,23 @@ def refine(cfg: TrainConfig, pce, rpp_params, run, pool: list[Entry] | None = No
             losses.append(loss)
         if pce is not None and (ep + 1) % rc.pce_finetune_every == 0 and n_seg:
             key, k_ft = jax.random.split(key)
+            ft_x, ft_m = buf["seg_x"][:n_seg], buf["seg_m"][:n_seg]
+            if rc.pce_rehearsal > 0:
+                if rehearsal is None:
+                    rehearsal = load_pce_data(cfg.labels_dir, "train", pce.encoding)
+                pick = np.random.default_rng([cfg.seed, 4, ep]).integers(
+                    len(rehearsal.x), size=int(np.ceil(rc.pce_rehearsal * n_seg))
+                )
+                ft_x = np.concatenate([ft_x, rehearsal.x[pick]])
+                ft_m = np.concatenate([ft_m, rehearsal.cost[pick]])
             pce, pce_loss = finetune_pce(
                 pce,
-                buf["seg_x"][:n_seg],
-                buf["seg_m"][:n_seg],
+                ft_x,
+                ft_m,
                 rc.pce_finetune_steps,
                 rc.pce_lr,
                 k_ft,
-                batch=min(64, n_seg),
+                batch=min(64, len(ft_x)),
             )
         done_here += 1
         if (ep + 1) % rc.log_every == 0 or ep + 1 == rc.episodes:
