@@ -6,12 +6,12 @@
 Reads the per-case results that ``table2_single.py`` cached (``<dir>/cases/*.json``; each holds
 the plan's ``anytime`` trace, ``[[t_s, cost], ...]`` with ``t_s`` on the solver's own clock). Per
 case and solver the curve is ``1 / cost`` of the best plan found by time ``t`` (0 before the first
-plan, i.e. cost +inf; only plans that passed ``check_plan`` count, a case whose plan failed the
-check stays at 0); the figure shows the mean and the standard deviation over the cases at each
-``t`` of a log-spaced grid up to the largest budget (a solver that stopped early keeps its final
-plan). ``cost`` is the paper's ``10 * sum m``; the plotted value is ``1000 / cost``. Writes
-``<out>/fig7.csv`` (t_s, solver, mean, std, n_cases, share_solved), ``<out>/fig7.png`` and the
-``fig7`` section of ``RESULTS.md``.
+plan, i.e. cost +inf; ES counts from when it returns its plan, see ``RETURNS_AT_END``; only plans
+that passed ``check_plan`` count, a case whose plan failed the check stays at 0); the figure shows
+the mean and the standard deviation over the cases at each ``t`` of a log-spaced grid up to the
+largest budget (a solver that stopped early keeps its final plan). ``cost`` is the paper's ``10 *
+sum m``; the plotted value is ``1000 / cost``. Writes ``<out>/fig7.csv`` (t_s, solver, mean, std,
+n_cases, share_solved), ``<out>/fig7.png`` and the ``fig7`` section of ``RESULTS.md``.
 """
 
 from __future__ import annotations
@@ -31,6 +31,9 @@ ROOT = HERE.parent
 from table2_single import LABEL, SOLVERS, write_section  # noqa: E402
 
 SCALE = 1000.0
+RETURNS_AT_END = ("es",)
+"""Solvers that hand over their plan only when they return (ES writes ``--out`` once, at the end;
+its trace's earlier times are when it found plans internally): their curve starts at their end."""
 
 
 def curves(rows: list[dict], grid: np.ndarray) -> dict:
@@ -45,7 +48,10 @@ def curves(rows: list[dict], grid: np.ndarray) -> dict:
             if not r["success"]:
                 continue
             best = np.inf
-            for t, c in sorted(r["anytime"]):
+            trace = r["anytime"]
+            if s in RETURNS_AT_END:  # its plan reaches the user when it returns, not before
+                trace = [[r["solver_time_s"], r["cost"]]]
+            for t, c in sorted(trace):
                 best = min(best, c)
                 m[i, grid >= t] = SCALE / best
         out[s] = m
@@ -88,7 +94,9 @@ def main(argv=None) -> int:
         "",
         "`python experiments/fig7_online.py " + " ".join(argv or sys.argv[1:]) + "` — from the "
         "cached runs of Table II (same machine and date); y = 1000 / cost of the best checked plan "
-        "found so far (0 before the first), mean ± std over the cases; the solver's own clock.",
+        "found so far (0 before the first), mean ± std over the cases; the solver's own clock; ES "
+        "only hands its plan over when it returns (it writes `--out` once), so its curve starts "
+        "there (the times it found plans internally are in Table II's first-plan column).",
         "",
         "![Fig. 7](experiments/results/2026-12-15/fig7/fig7.png)",
         "",

@@ -28,6 +28,7 @@ import argparse
 import csv
 import json
 import math
+import shlex
 import statistics
 import sys
 import time
@@ -212,6 +213,7 @@ def summarize(rows: list[dict]) -> dict:
             "first_s": _med([r["first_solution_s"] for r in ok]),
             "first_disk_s": _med([r["first_on_disk_s"] for r in ok]),
             "setup_s": _med([r.get("setup_s") for r in rs]),
+            "max_over_budget": max(r["solver_time_s"] / r["budget_s"] for r in rs),
             "ok_vs_es": sum(1 for r in ok if r["case"] in es),
             "n_es": len(es),
             "total_s": _med([r["solver_time_s"] for r in rs]),
@@ -231,13 +233,19 @@ def _f(x, fmt="{:.2f}"):
 
 def markdown(summary: dict, rows: list[dict], title: str, cmd: str, model: Path, paper: bool):
     n_cases = len({r["case"] for r in rows})
-    needs = sum(1 for c in {(r["case"], r["needs_reorientation"]) for r in rows} if c[1])
+    flags = dict((r["case"], r["needs_reorientation"]) for r in rows)
+    needs = sum(1 for v in flags.values() if v)
+    screened = (
+        f"{needs} screened as needing a reorientation"
+        if any(v is not None for v in flags.values())
+        else "not screened for needing a reorientation; see the last column"
+    )
     lines = [
         f"### {title}",
         "",
         f"`{cmd}` — this 2-core CPU (load average 8-15 from other sessions), 2026-12-15; model "
         f"`{model.relative_to(ROOT) if model.is_relative_to(ROOT) else model}`. {n_cases} cases "
-        f"({needs} screened as needing a reorientation); budgets per case: "
+        f"({screened}); budgets per case: "
         + ", ".join(
             f"{LABEL[s]} {b:g} s" for s, b in sorted({(r["solver"], r["budget_s"]) for r in rows})
         )
@@ -248,7 +256,7 @@ def markdown(summary: dict, rows: list[dict], title: str, cmd: str, model: Path,
         "= median of per-case ratios over cases both solved.",
         "",
         "| solver | success | success on cases ES solved | first plan (solver) | of it: setup "
-        "| first plan on disk (process) | total | cost | cost / ES | solved with reorientation "
+        "| first plan on disk (process) | total (max / budget) | cost | cost / ES | solved with reorientation "
         "| paper: success / time / cost |",
         "|---|---|---|---|---|---|---|---|---|---|---|",
     ]
@@ -258,7 +266,7 @@ def markdown(summary: dict, rows: list[dict], title: str, cmd: str, model: Path,
             f"| {LABEL[s]} | {v['n_success']}/{v['n']} ({v['success_pct']:.0f}%)"
             f"{' [' + str(v['n_check_failed']) + ' failed check]' if v['n_check_failed'] else ''}"
             f" | {v['ok_vs_es']}/{v['n_es']} | {_f(v['first_s'])} s | {_f(v['setup_s'])} s"
-            f" | {_f(v['first_disk_s'])} s | {_f(v['total_s'], '{:.1f}')} s"
+            f" | {_f(v['first_disk_s'])} s | {_f(v['total_s'], '{:.1f}')} s ({v['max_over_budget']:.2f})"
             f" | {_f(v['cost_median'], '{:.0f}')} | {_f(v['cost_vs_es_median'], '{:.3f}')} "
             f"(n={v['n_vs_es']}) | {v['n_reorient']} | "
             + (f"{p[0]:.0f}% / {p[1]} s / {p[2]:.0f} |" if p else "— |")
@@ -313,8 +321,8 @@ def main(argv=None) -> int:
     out = Path(args.out).resolve()
     out.mkdir(parents=True, exist_ok=True)
     model = model_dir(args.model)
-    if args.problems_dir:
-        cases = folder_cases(Path(args.problems_dir))
+    if args.problems_dir or args.report_only:
+        cases = folder_cases(Path(args.problems_dir) if args.problems_dir else out / "problems")
     else:
         cases = library_cases(
             out, args.n, args.seed, args.clutter, args.screen_tries, args.screen_budget
@@ -349,7 +357,8 @@ def main(argv=None) -> int:
     summary = summarize(rows)
     (out / "summary.json").write_text(json.dumps(summary, indent=2))
     plot(rows, out / "table2.png", args.title)
-    cmd = "python experiments/" + Path(__file__).name + " " + " ".join(argv or sys.argv[1:])
+    shown = [a for a in (argv or sys.argv[1:]) if a != "--report-only"]
+    cmd = shlex.join(["python", "experiments/" + Path(__file__).name, *shown])
     md = markdown(summary, rows, args.title, cmd, model, paper=args.problems_dir is None)
     write_section(args.section, md, Path(args.results_md))
     print(md)
