@@ -185,6 +185,7 @@ def main(argv=None) -> int:
             f"Targets (issue 11) on {tgt['split']}: success >= 95%: {sr:.1f}% ({sr_s}); error "
             f"<= 3.0: {er:.2f} ({er_s}); <= 0.001 ms per batched prediction: {ms:.5f} ms ({ms_s}).",
         ]
+    lines += ["", f"![Table I]({rel_out}/table1.png)"]
     write_section("table1", "\n".join(lines), Path(args.results_md))
     print("\n".join(lines))
     return 0

@@ -231,7 +231,9 @@ def _f(x, fmt="{:.2f}"):
     return "n/a" if x is None or (isinstance(x, float) and math.isnan(x)) else fmt.format(x)
 
 
-def markdown(summary: dict, rows: list[dict], title: str, cmd: str, model: Path, paper: bool):
+def markdown(
+    summary: dict, rows: list[dict], title: str, cmd: str, model: Path, paper: bool, png: str = ""
+):
     n_cases = len({r["case"] for r in rows})
     flags = dict((r["case"], r["needs_reorientation"]) for r in rows)
     needs = sum(1 for v in flags.values() if v)
@@ -271,6 +273,8 @@ def markdown(summary: dict, rows: list[dict], title: str, cmd: str, model: Path,
             f"(n={v['n_vs_es']}) | {v['n_reorient']} | "
             + (f"{p[0]:.0f}% / {p[1]} s / {p[2]:.0f} |" if p else "— |")
         )
+    if png:
+        lines += ["", f"![{title}]({png})"]
     return "\n".join(lines)
 
 
@@ -314,7 +318,7 @@ def main(argv=None) -> int:
     ap.add_argument("--budget-es", type=float, default=40.0, help="ES budget [s]")
     ap.add_argument("--solvers", nargs="+", default=list(SOLVERS), choices=SOLVERS)
     ap.add_argument("--section", default="table2")
-    ap.add_argument("--title", default="Table II: single-time planning, 10 held-out objects")
+    ap.add_argument("--title", default="Table II: single-time planning, held-out library objects")
     ap.add_argument("--results-md", default=str(ROOT / "RESULTS.md"))
     ap.add_argument("--report-only", action="store_true", help="only tabulate cached results")
     args = ap.parse_args(argv)
@@ -359,7 +363,9 @@ def main(argv=None) -> int:
     plot(rows, out / "table2.png", args.title)
     shown = [a for a in (argv or sys.argv[1:]) if a != "--report-only"]
     cmd = shlex.join(["python", "experiments/" + Path(__file__).name, *shown])
-    md = markdown(summary, rows, args.title, cmd, model, paper=args.problems_dir is None)
+    png = out / "table2.png"
+    png_rel = str(png.relative_to(ROOT)) if png.is_relative_to(ROOT) else str(png)
+    md = markdown(summary, rows, args.title, cmd, model, args.problems_dir is None, png_rel)
     write_section(args.section, md, Path(args.results_md))
     print(md)
     return 0
