@@ -478,7 +478,7 @@ def load_plan_scene(path: str | Path):
     """:func:`load_plan`, also returning the problem's :class:`~mjx_reorient.world.scene.Scene`.
 
     The plan's ``scene`` MJCF is compiled and compared with the scene built from the problem
-    (geoms, bodies, meshes, initial state, within 1e-5); the returned scene is that (identical)
+    (geoms, bodies, meshes, initial state, within 1e-5; mesh vertices within 1e-4 m); the returned scene is that (identical)
     scene, with its ids resolved, for checking or execution.
 
     Returns:
@@ -519,9 +519,14 @@ def load_plan_scene(path: str | Path):
     return plan, problem, scene
 
 
+# Tolerances in [m] and quaternion units. A mesh geom's frame is its principal inertia frame,
+# which MuJoCo recomputes from the vertices that the scene file prints at 6 to 8 digits: read back,
+# near-equal principal moments may swap axes (the frame turns by 90 deg, the mesh with it). So a
+# mesh geom is compared by its vertices in its body's frame, not by its frame and size.
 _SCENE_FIELDS = (
     ("geom_type", 0.0),
     ("geom_bodyid", 0.0),
+    ("geom_dataid", 0.0),
     ("geom_contype", 0.0),
     ("geom_conaffinity", 0.0),
     ("geom_size", 1e-5),
@@ -532,15 +537,27 @@ _SCENE_FIELDS = (
     ("body_quat", 1e-5),
     ("qpos0", 1e-5),
     ("mesh_vertnum", 0.0),
-    ("mesh_vert", 1e-5),
 )
+_MESH_FRAME_FIELDS = ("geom_size", "geom_pos", "geom_quat")
+_MESH_VERT_TOL = 1e-4
+"""[m] between a mesh geom's vertices in its body frame in the two models."""
+
+
+def _mesh_vertices(m: mujoco.MjModel, g: int) -> np.ndarray:
+    """(V, 3) vertices of mesh geom ``g`` in its body's frame [m]."""
+    d = int(m.geom_dataid[g])
+    v = m.mesh_vert[m.mesh_vertadr[d] : m.mesh_vertadr[d] + m.mesh_vertnum[d]]
+    rot = np.empty(9)
+    mujoco.mju_quat2Mat(rot, m.geom_quat[g])
+    return v @ rot.reshape(3, 3).T + m.geom_pos[g]
 
 
 def scene_mismatch(a: mujoco.MjModel, b: mujoco.MjModel) -> str | None:
     """Why two scene models differ in their collision geometry, or None if they agree.
 
-    Compares the geom and body names and the fields of :data:`_SCENE_FIELDS` (types, sizes,
-    poses, meshes, the initial ``qpos``), each within its tolerance.
+    Compares the geom and body names, the fields of :data:`_SCENE_FIELDS` (types, sizes,
+    poses, the initial ``qpos``), each within its tolerance, and every mesh geom's vertices in
+    its body's frame.
     """
     for what, n_a, n_b in (("geoms", a.ngeom, b.ngeom), ("bodies", a.nbody, b.nbody)):
         if n_a != n_b:
@@ -551,6 +568,7 @@ def scene_mismatch(a: mujoco.MjModel, b: mujoco.MjModel) -> str | None:
     for i in range(a.nbody):
         if a.body(i).name != b.body(i).name:
             return f"body {i} is {a.body(i).name!r}, expected {b.body(i).name!r}"
+    is_mesh = np.asarray(a.geom_type) == mujoco.mjtGeom.mjGEOM_MESH
     for name, tol in _SCENE_FIELDS:
         x, y = np.asarray(getattr(a, name)), np.asarray(getattr(b, name))
         if x.shape != y.shape:
@@ -558,6 +576,8 @@ def scene_mismatch(a: mujoco.MjModel, b: mujoco.MjModel) -> str | None:
         if x.size == 0:
             continue
         err = np.abs(x.astype(float) - y.astype(float)).reshape(len(x), -1).max(axis=1)
+        if name in _MESH_FRAME_FIELDS:
+            err[is_mesh[: len(err)]] = 0.0  # compared by their vertices below
         bad = np.flatnonzero(err > tol)
         if len(bad):
             i = int(bad[0])
@@ -567,6 +587,10 @@ def scene_mismatch(a: mujoco.MjModel, b: mujoco.MjModel) -> str | None:
             elif name.startswith("body_"):
                 owner = f" of body {a.body(i).name or i!r}"
             return f"{name}{owner} differs by {err[i]:.3g}"
+    for g in np.flatnonzero(is_mesh):
+        err = float(np.abs(_mesh_vertices(a, int(g)) - _mesh_vertices(b, int(g))).max())
+        if err > _MESH_VERT_TOL:
+            return f"vertices of mesh geom {a.geom(int(g)).name or int(g)!r} differ by {err:.3g} m"
     return None
 
 
