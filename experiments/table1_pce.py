@@ -86,8 +86,10 @@ def main(argv=None) -> int:
         "--sets",
         nargs="+",
         default=[
-            "held-out, solver-domain=out/labels_solver",
-            "unseen, solver-domain=out/labels_solver_unseen",
+            "held-out, solver-domain=out/labels_solver_v2",
+            "unseen, solver-domain=out/labels_solver_v2_unseen",
+            "held-out, solver-domain, every hand-free grasp=out/labels_solver",
+            "unseen, solver-domain, every hand-free grasp=out/labels_solver_unseen",
             "held-out, random poses=out/labels_random_eu",
             "unseen, random poses=out/labels_random_eu_unseen",
         ],
