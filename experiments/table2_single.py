@@ -28,6 +28,7 @@ import argparse
 import csv
 import json
 import math
+import os
 import shlex
 import statistics
 import sys
@@ -245,7 +246,9 @@ def markdown(
     lines = [
         f"### {title}",
         "",
-        f"`{cmd}` — this 2-core CPU (load average 8-15 from other sessions), 2026-12-15; model "
+        f"`{cmd}` — this 2-core CPU, shared with other jobs (load average "
+        f"{os.getloadavg()[0]:.0f} when tabulated; rows are cached per case and solver and may "
+        "come from earlier runs), 2026-12-15; model "
         f"`{model.relative_to(ROOT) if model.is_relative_to(ROOT) else model}`. {n_cases} cases "
         f"({screened}); budgets per case: "
         + ", ".join(
