@@ -409,6 +409,26 @@ def data_encoding(cfg: PCEConfig) -> str | None:
     return None if cfg.encoding == "auto" else cfg.encoding
 
 
+def standardized_split(cfg: PCEConfig, data: PCEData, seed: int):
+    """The training / validation split of ``data`` (``cfg.val_fraction``, seeded), standardised
+    with the training rows' statistics.
+
+    Returns:
+        ``(encoding, norm, (train_rows, val_rows), (x, y), (x_val, y_val))``: the encoding
+        trained for, the :class:`Normalizer`, the row indices of each part, and the standardised
+        inputs (N, D) and targets (N,) of each part.
+    """
+    encoding = check_encoding(cfg, data)
+    tr, va = _split(data, cfg, seed)
+    norm = fit_normalizer(data.x[tr], data.cost[tr])
+
+    def std(idx):
+        x = (jnp.asarray(data.x[idx]) - norm.x_mean) / norm.x_std
+        return x, (jnp.asarray(data.cost[idx]) - norm.y_mean) / norm.y_std
+
+    return encoding, norm, (tr, va), std(tr), std(va)
+
+
 def train_pce(cfg: PCEConfig, data: PCEData, seed: int, run=None, stage: str = "pce") -> PCEResult:
     """Train the PCE on ``data`` (the training split); resumes from ``run``'s last checkpoint.
 
@@ -419,16 +439,7 @@ def train_pce(cfg: PCEConfig, data: PCEData, seed: int, run=None, stage: str = "
         run: a :class:`~mjx_reorient.learn.run.RunContext` (None: no logs, no checkpoints).
         stage: stage name for logs and checkpoints.
     """
-    encoding = check_encoding(cfg, data)
-    tr, va = _split(data, cfg, seed)
-    norm = fit_normalizer(data.x[tr], data.cost[tr])
-
-    def std(idx):
-        x = (jnp.asarray(data.x[idx]) - norm.x_mean) / norm.x_std
-        return x, (jnp.asarray(data.cost[idx]) - norm.y_mean) / norm.y_std
-
-    x, y = std(tr)
-    xv, yv = std(va)
+    encoding, norm, (tr, va), (x, y), (xv, yv) = standardized_split(cfg, data, seed)
     net_cfg = network_config(cfg, data.x.shape[1], encoding)
     state = init_state(cfg, data.x.shape[1], jax.random.key(seed))
     start = 0

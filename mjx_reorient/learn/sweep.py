@@ -29,12 +29,10 @@ from mjx_reorient.errors import InvalidConfig
 from mjx_reorient.learn.config import PCEConfig
 from mjx_reorient.learn.pce import (
     PCEParams,
-    _split,
-    check_encoding,
-    fit_normalizer,
     init_state,
     load_pce_data,
     make_epoch_fn,
+    standardized_split,
     tune_threshold,
 )
 
@@ -78,16 +76,7 @@ def train_group(
         (the members' best-validation :class:`PCEParams`, their best validation MSE (G,),
         wall seconds of the whole group).
     """
-    encoding = check_encoding(cfg, data)
-    tr, va = _split(data, cfg, split_seed)
-    norm = fit_normalizer(data.x[tr], data.cost[tr])
-
-    def std(idx):
-        x = (jnp.asarray(data.x[idx]) - norm.x_mean) / norm.x_std
-        return x, (jnp.asarray(data.cost[idx]) - norm.y_mean) / norm.y_std
-
-    x, y = std(tr)
-    xv, yv = std(va)
+    encoding, norm, (tr, va), (x, y), (xv, yv) = standardized_split(cfg, data, split_seed)
     keys = jax.vmap(jax.random.key)(jnp.asarray(seeds, jnp.uint32))
     t0 = time.perf_counter()
     states = jax.vmap(lambda k, lr: init_state(cfg, data.x.shape[1], k, lr))(
