@@ -149,7 +149,8 @@ class _Counter:
 
 def part_scenes(args) -> dict:
     from mjx_reorient.motion.plan import load_plan_scene, save_plan
-    from mjx_reorient.search.solvers import SolverConfig, solve
+    from mjx_reorient.search.dispatch import solve
+    from mjx_reorient.search.solvers import SolverConfig
 
     rows = []
     solve(sample_problem(0), "es", SolverConfig(budget=1e-4))  # imports (mink) out of the timing
@@ -194,7 +195,8 @@ def part_scenes(args) -> dict:
 
 
 def part_physics(args) -> dict:
-    from mjx_reorient.search.solvers import SolverConfig, solve
+    from mjx_reorient.search.dispatch import solve
+    from mjx_reorient.search.solvers import SolverConfig
 
     rows = []
     for seed in args.seeds:

@@ -10,7 +10,8 @@ random-initialised RPP + PCE model (tests/solver_model.write_test_model(rpp=True
 from dataclasses import replace
 
 from mjx_reorient.learn.infer import load_model
-from mjx_reorient.search.solvers import SolverConfig, solve
+from mjx_reorient.search.dispatch import solve
+from mjx_reorient.search.solvers import SolverConfig
 from mjx_reorient.world.problem import load_problem
 
 m = load_model("out/issue12/model_rpp_random")

@@ -8,7 +8,8 @@ One process, problems of out/bench_anytime3 (experiments/bench_anytime.py), the 
 from dataclasses import replace
 
 from mjx_reorient.learn.infer import load_model
-from mjx_reorient.search.solvers import SolverConfig, solve
+from mjx_reorient.search.dispatch import solve
+from mjx_reorient.search.solvers import SolverConfig
 from mjx_reorient.world.problem import load_problem
 
 m = load_model("runs/pce_r6_mse/model")

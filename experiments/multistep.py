@@ -67,8 +67,9 @@ def prism_problem(
 def main(argv=None) -> int:
     from mjx_reorient.motion.check import check_plan
     from mjx_reorient.search.batch import PlanWriter
+    from mjx_reorient.search.dispatch import solve
     from mjx_reorient.search.model import get_model
-    from mjx_reorient.search.solvers import SolverConfig, solve
+    from mjx_reorient.search.solvers import SolverConfig
     from mjx_reorient.world.problem import load_problem
 
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])

@@ -19,8 +19,9 @@ from mjx_reorient.motion.plan import Plan, load_plan
 from mjx_reorient.search.anytime import solve_anytime
 from mjx_reorient.search.batch import PlanWriter
 from mjx_reorient.search.chains import ChainBook, PriorityConfig
+from mjx_reorient.search.dispatch import solve
 from mjx_reorient.search.model import get_model
-from mjx_reorient.search.solvers import SolverConfig, solve
+from mjx_reorient.search.solvers import SolverConfig
 from mjx_reorient.world.problem import sample_problem, save_problem
 
 SEED = 8  # a library problem (pill_00, 5 clutter items) with a direct solution

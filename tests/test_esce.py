@@ -8,8 +8,9 @@ from solver_model import write_test_model
 
 from mjx_reorient.learn.infer import load_model
 from mjx_reorient.motion.check import check_plan
+from mjx_reorient.search.dispatch import solve
 from mjx_reorient.search.esce import solve_esce
-from mjx_reorient.search.solvers import SolverConfig, solve
+from mjx_reorient.search.solvers import SolverConfig
 from mjx_reorient.world.problem import sample_problem
 
 

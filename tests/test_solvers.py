@@ -9,9 +9,10 @@ import numpy as np
 import pytest
 import trimesh
 
+from mjx_reorient.motion.check import check_plan
 from mjx_reorient.motion.execution import ExecConfig, execute_plan
 from mjx_reorient.motion.grasps import GraspConfig
-from mjx_reorient.motion.plan import check_plan, load_plan, save_plan
+from mjx_reorient.motion.plan import load_plan, save_plan
 from mjx_reorient.search.solvers import SolverConfig, solve_es
 from mjx_reorient.world.problem import load_problem
 

@@ -18,7 +18,8 @@ EXIT_NO_SOLUTION = 3
 
 
 def cmd_solve(args) -> int:
-    from mjx_reorient.search.solvers import SOLVERS, SolverConfig, solve
+    from mjx_reorient.search.dispatch import SOLVERS, solve
+    from mjx_reorient.search.solvers import SolverConfig
     from mjx_reorient.world.problem import load_problem
 
     problem = load_problem(args.problem)

@@ -14,7 +14,8 @@ __all__ = ["register"]
 def cmd_solve_batch(args) -> int:
     from mjx_reorient.errors import InvalidConfig, InvalidProblem
     from mjx_reorient.search.batch import find_problems, solve_batch, write_summary
-    from mjx_reorient.search.solvers import SOLVERS, SolverConfig
+    from mjx_reorient.search.dispatch import SOLVERS
+    from mjx_reorient.search.solvers import SolverConfig
 
     if args.solver not in SOLVERS:
         raise InvalidConfig(

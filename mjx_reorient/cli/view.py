@@ -81,7 +81,8 @@ def cmd_view(args) -> int:
 def _direct_fails(problem, budget: float) -> tuple[bool, str]:
     """Whether the direct pick-and-place (no reorientation) fails: ES over the goal alone and one
     candidate (``m = n = 1``), which plans the direct sequence first with every grasp pair."""
-    from mjx_reorient.search.solvers import SolverConfig, solve
+    from mjx_reorient.search.dispatch import solve
+    from mjx_reorient.search.solvers import SolverConfig
 
     plan = solve(problem, "es", SolverConfig(m=1, n=1, budget=budget))
     s = plan.stats
@@ -106,8 +107,9 @@ def cmd_demo(args) -> int:
     from mjx_reorient.motion.check import check_plan
     from mjx_reorient.motion.problems import GraspableConfig, sample_graspable_problem
     from mjx_reorient.search.batch import PlanWriter
+    from mjx_reorient.search.dispatch import solve
     from mjx_reorient.search.model import default_solver, solver_model
-    from mjx_reorient.search.solvers import SolverConfig, solve
+    from mjx_reorient.search.solvers import SolverConfig
     from mjx_reorient.viz.plot import plot_anytime
     from mjx_reorient.viz.render import render_plan
     from mjx_reorient.world.problem import SampleConfig

@@ -600,15 +600,3 @@ def pose_error(a: np.ndarray, b: np.ndarray) -> tuple[float, float]:
     dp = float(np.linalg.norm(a[:3] - b[:3]))
     dr = float(rotation_angle(quat_to_matrix(a[3:]), quat_to_matrix(b[3:])))
     return dp, dr
-
-
-_MOVED = ("CheckConfig", "CheckReport", "check_plan")
-
-
-def __getattr__(name: str):
-    # check_plan and its config/report moved to mjx_reorient.motion.check; older imports still work.
-    if name in _MOVED:
-        from mjx_reorient.motion import check
-
-        return getattr(check, name)
-    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

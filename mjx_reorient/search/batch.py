@@ -127,7 +127,7 @@ _WORKER: dict = {}
 
 
 def _init_worker(solver: str, config, model_dir) -> None:
-    from mjx_reorient.search.solvers import LEARNED
+    from mjx_reorient.search.model import LEARNED
 
     _WORKER.update(solver=solver, config=config, model=None)
     if solver in LEARNED:
@@ -137,7 +137,7 @@ def _init_worker(solver: str, config, model_dir) -> None:
 
 
 def _solve_one(problem_file: str) -> BatchRow:
-    from mjx_reorient.search.solvers import solve
+    from mjx_reorient.search.dispatch import solve
     from mjx_reorient.world.problem import load_problem
 
     out = plan_path_for(Path(problem_file))
@@ -170,7 +170,7 @@ def solve_batch(
     :class:`~mjx_reorient.errors.InvalidModel` here, before any work). Rows are in the order of
     ``problems``.
     """
-    from mjx_reorient.search.solvers import LEARNED
+    from mjx_reorient.search.model import LEARNED
 
     if solver in LEARNED:  # fail fast, in this process, on a bad model
         from mjx_reorient.search.model import get_model

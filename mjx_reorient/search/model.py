@@ -10,7 +10,10 @@ from pathlib import Path
 
 from mjx_reorient.errors import InvalidModel
 
-__all__ = ["DEFAULT_MODEL_DIR", "default_solver", "get_model", "solver_model"]
+__all__ = ["DEFAULT_MODEL_DIR", "LEARNED", "default_solver", "get_model", "solver_model"]
+
+LEARNED = ("anytime", "esce")
+"""The solvers that use the learned model (PCE, RPP)."""
 
 DEFAULT_MODEL_DIR = Path(__file__).resolve().parents[2] / "models" / "default"
 """The shipped model (``model.json`` + ``weights.npz``) of the repository."""
@@ -38,8 +41,6 @@ def get_model(model=None):
 
 def solver_model(solver: str, model=None):
     """The model solver ``solver`` needs (:func:`get_model`), or None for one without (ES)."""
-    from mjx_reorient.search.solvers import LEARNED
-
     return get_model(model) if solver in LEARNED else None
 
 

@@ -27,10 +27,7 @@ from mjx_reorient.world.problem import Problem
 
 __all__ = [
     "SolverConfig",
-    "SOLVERS",
-    "LEARNED",
     "FAILURE_KINDS",
-    "solve",
     "solve_es",
     "GraspTable",
 ]
@@ -385,49 +382,3 @@ def solve_es(problem: Problem, config: SolverConfig = SolverConfig()) -> Plan:
         solver="es",
         stats=stats,
     )
-
-
-def _solve_anytime(problem: Problem, config: SolverConfig = SolverConfig(), **kw) -> Plan:
-    from mjx_reorient.search.anytime import solve_anytime
-
-    return solve_anytime(problem, config, **kw)
-
-
-def _solve_esce(problem: Problem, config: SolverConfig = SolverConfig(), **kw) -> Plan:
-    from mjx_reorient.search.esce import solve_esce
-
-    return solve_esce(problem, config, **kw)
-
-
-SOLVERS = {"anytime": _solve_anytime, "es": solve_es, "esce": _solve_esce}
-"""Solvers by name (``anytime`` and ``esce`` need a model; imported when first used)."""
-
-LEARNED = ("anytime", "esce")
-"""The solvers that use the learned model (PCE, RPP)."""
-
-
-def solve(
-    problem: Problem,
-    name: str = "es",
-    config: SolverConfig = SolverConfig(),
-    model=None,
-    on_improvement=None,
-) -> Plan:
-    """Run the solver ``name`` (see :data:`SOLVERS`).
-
-    Args:
-        problem: the problem.
-        name: the solver.
-        config: its settings.
-        model: the learned model (``learn.infer.ReorientModel``) for ``anytime`` / ``esce``;
-            None loads ``models/default/`` of the repository.
-        on_improvement: called with each better :class:`Plan` as soon as it is found.
-    """
-    if name not in SOLVERS:
-        raise InvalidConfig(f"solver {name!r} is unknown; valid solvers: {sorted(SOLVERS)}")
-    if name in LEARNED:
-        return SOLVERS[name](problem, config, model=model, on_improvement=on_improvement)
-    plan = SOLVERS[name](problem, config)
-    if on_improvement is not None and plan.status == "solved":
-        on_improvement(plan)
-    return plan
