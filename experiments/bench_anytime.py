@@ -15,13 +15,12 @@ Example::
 from __future__ import annotations
 
 import argparse
-import csv
 import statistics
 import subprocess
 import sys
 from pathlib import Path
 
-from bench_startup import ROOT, run_solve
+from bench_startup import ROOT, run_solve, write_csv
 
 
 def main(argv=None) -> int:
@@ -76,12 +75,7 @@ def main(argv=None) -> int:
             f"{statistics.median(ratio) if ratio else float('nan'):.3f} over {len(ratio)}"
         )
     if args.csv:
-        Path(args.csv).parent.mkdir(parents=True, exist_ok=True)
-        with open(args.csv, "w", newline="") as f:
-            w = csv.DictWriter(f, fieldnames=list(rows[0]))
-            w.writeheader()
-            w.writerows(rows)
-        print(f"wrote {args.csv}")
+        write_csv(args.csv, rows)
     return 0
 
 

@@ -111,6 +111,16 @@ def _median(rows, key):
     return statistics.median(vals) if vals else None
 
 
+def write_csv(path: str, rows: list[dict]) -> None:
+    """Write ``rows`` (dicts with the keys of the first) to the CSV file ``path``."""
+    Path(path).parent.mkdir(parents=True, exist_ok=True)
+    with open(path, "w", newline="") as f:
+        w = csv.DictWriter(f, fieldnames=list(rows[0]))
+        w.writeheader()
+        w.writerows(rows)
+    print(f"wrote {path}")
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--problem", required=True)
@@ -167,12 +177,7 @@ def main(argv=None) -> int:
             f" cost {row['cost']}"
         )
     if args.csv:
-        Path(args.csv).parent.mkdir(parents=True, exist_ok=True)
-        with open(args.csv, "w", newline="") as f:
-            w = csv.DictWriter(f, fieldnames=list(rows[0]))
-            w.writeheader()
-            w.writerows(rows)
-        print(f"wrote {args.csv}")
+        write_csv(args.csv, rows)
     return 0
 
 
