@@ -180,23 +180,30 @@ def fit(args) -> int:
     lr = rp.logistic(x, w)
     reach = rp.geometric_score(tcp)
     geo = rp.predict("geometric", tcp, clear, wrist)
-    print(f"labels {len(y)}: train {tr.sum()} ({y[tr].mean():.3f} reachable), test {test.sum()} "
-          f"({y[test].mean():.3f} reachable); objects {len(d['names'])}, "
-          f"{len(np.unique(d['seed']))} problems")
+    print(
+        f"labels {len(y)}: train {tr.sum()} ({y[tr].mean():.3f} reachable), test {test.sum()} "
+        f"({y[test].mean():.3f} reachable); objects {len(d['names'])}, "
+        f"{len(np.unique(d['seed']))} problems"
+    )
     const = float(y[tr].mean() >= 0.5)
     preds = {
         "constant": (np.zeros(len(y)), np.full(len(y), bool(const))),
         "reach only": (reach, reach > 0),
         "clearance only": (clear.astype(float), clear),
         "wrist only": (wrist, wrist > 0),
-        "geometric": (geo + 0.01 * (clear + np.clip(reach, -0.5, 0.5) + np.clip(wrist, -1, 1)), geo),
+        "geometric": (
+            geo + 0.01 * (clear + np.clip(reach, -0.5, 0.5) + np.clip(wrist, -1, 1)),
+            geo,
+        ),
         "logistic": (lr, lr >= 0.5),
     }
     print("| predictor | AUC | accuracy | predicted reachable |")
     print("|---|---|---|---|")
     for nm, (score, pred) in preds.items():
-        print(f"| {nm} | {auc(score[test], y[test]):.3f} | {np.mean(pred[test] == y[test]):.3f} | "
-              f"{pred[test].mean():.3f} |")
+        print(
+            f"| {nm} | {auc(score[test], y[test]):.3f} | {np.mean(pred[test] == y[test]):.3f} | "
+            f"{pred[test].mean():.3f} |"
+        )
     # ordering replay per (seed, pose) list of the test split
     keys = d["seed"] * 100 + d["pose"]
     groups = []
@@ -212,8 +219,10 @@ def fit(args) -> int:
         print(f"| {k} | quality | {base[0]} | {base[1]} | {base[2]} |")
         for nm in ("reach only", "clearance only", "wrist only", "geometric", "logistic"):
             r = replay(groups, preds[nm][1], k)
-            print(f"| {k} | {nm} first | {r[0]} ({r[0] / max(base[0], 1):.2f}x) | "
-                  f"{r[1]} ({r[1] / max(base[1], 1):.2f}x) | {r[2]} |")
+            print(
+                f"| {k} | {nm} first | {r[0]} ({r[0] / max(base[0], 1):.2f}x) | "
+                f"{r[1]} ({r[1] / max(base[1], 1):.2f}x) | {r[2]} |"
+            )
     if args.out:
         save(args.out, w, meta=f"labels={len(y)} train={int(tr.sum())} l2={args.l2}")
         print(f"wrote {args.out}")

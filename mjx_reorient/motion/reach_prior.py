@@ -33,7 +33,15 @@ import numpy as np
 
 from mjx_reorient.errors import InvalidConfig
 
-__all__ = ["features", "geometric_score", "logistic", "LogisticPrior", "HandClearance", "predict", "PRIORS"]
+__all__ = [
+    "features",
+    "geometric_score",
+    "logistic",
+    "LogisticPrior",
+    "HandClearance",
+    "predict",
+    "PRIORS",
+]
 
 SHOULDER = np.array([0.0, 0.0, 0.333])
 """Joint 2 of the Panda in the base frame [m]."""
@@ -108,8 +116,22 @@ def features(tcp: np.ndarray) -> np.ndarray:
     a_rad = np.einsum("ni,ni->n", a[:, :2], u)
     phi = np.arctan2(p[:, 1], p[:, 0])
     return np.column_stack(
-        [p, w[:, 2], rs, rw, rs**2, rw**2, rho, a, np.abs(b[:, 2]), a_rad, a_rad * rw,
-         np.cos(phi), np.abs(np.sin(phi)), a[:, 2] * rw]
+        [
+            p,
+            w[:, 2],
+            rs,
+            rw,
+            rs**2,
+            rw**2,
+            rho,
+            a,
+            np.abs(b[:, 2]),
+            a_rad,
+            a_rad * rw,
+            np.cos(phi),
+            np.abs(np.sin(phi)),
+            a[:, 2] * rw,
+        ]
     )
 
 
