@@ -198,7 +198,11 @@ def make_problem(i: int, seed: int, mesh: Path, family: str, out: Path, clutter=
             if np.hypot(*np.subtract(xy[0], xy[1])) >= 0.15:
                 break
         yaws = rng.uniform(-np.pi, np.pi, 2)
-        base = sample_problem([seed, draw], SampleConfig(n_clutter=nc))
+        try:
+            base = sample_problem([seed, draw], SampleConfig(n_clutter=nc))
+        except ReorientError:
+            why["scene"] += 1
+            continue  # the sampler could not place the clutter: draw again
         if len(base.clutter) < clutter[0]:
             why["clutter"] += 1
             continue
