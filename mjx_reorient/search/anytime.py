@@ -44,6 +44,7 @@ from mjx_reorient.motion.grasp_table import GraspTable
 from mjx_reorient.motion.plan import Plan
 from mjx_reorient.motion.planning import PlannerConfig
 from mjx_reorient.motion.sequence import Sequencer
+from mjx_reorient.search import lazy_pce
 from mjx_reorient.search.candidates import (
     CandidateConfig,
     Verdict,
@@ -255,6 +256,7 @@ class Search:
             self.trace.append([now, res.cost])
             if self.on_improvement is not None:
                 self.on_improvement(self.plan())
+            lazy_pce.upgrade(self)  # a stand-in priced the chains until now (pce_from)
         return True
 
     def _score(self, res) -> float:
@@ -428,10 +430,11 @@ def solve_anytime(
     config = config or SolverConfig()
     s = Search(problem, config, model, "anytime", on_improvement)
     pc = config.priority
+    lazy = lazy_pce.begin(s)  # pce_from "first_plan": a constant prices until the first plan
     try:
         fail = pc.fail_threshold
         if fail is None:
-            fail = float(getattr(s.model, "feasible_threshold", 15.0))
+            fail = float(getattr(s.book.model, "feasible_threshold", 15.0))
         own_of: dict[int, np.ndarray] = {}
 
         def visit(k: int) -> None:
@@ -465,6 +468,8 @@ def solve_anytime(
         else:  # improvements are ranked by estimate alone: the Q-values are not needed
             order = np.array([s.goal_k, *s.rows()[:-1]], int)
         s.timing["first_pass_s"] = time.perf_counter() - s.t0
+        if lazy:  # the model's PCE re-prices the known chains; those it says improve go first
+            lazy_pce.improve_known(s)
         reached = s.chains_by_candidate()
         rest = [c for k in order if int(k) not in reached for c in s.single_chains(int(k))]
         if rest:

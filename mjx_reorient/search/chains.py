@@ -71,6 +71,12 @@ class PriorityConfig:
     """What the anytime solver keeps the best plan by: ``"path_length"`` (the paper's cost) or
     ``"duration"`` (seconds of its timed trajectory, ``motion.trajectory.plan_duration``); the
     queue and the pruning stay on the cost."""
+    pce_from: str | None = None
+    """Anytime: when the model's PCE starts pricing (:mod:`mjx_reorient.search.lazy_pce`):
+    ``"start"`` (every chain, the first pass included), or ``"first_plan"``: until the first
+    plan, a constant (``--model none``'s order, no feature cost), then the model's PCE re-prices
+    the chains already known and those predicted to beat the plan are tried before the rest is
+    priced. None: what the model's ``model.json`` says (``solver.pce_from``), else ``"start"``."""
 
     def __post_init__(self):
         from mjx_reorient.errors import InvalidConfig
@@ -94,6 +100,8 @@ class PriorityConfig:
             raise InvalidConfig(
                 f"objective must be 'path_length' or 'duration', got {self.objective!r}"
             )
+        if self.pce_from not in (None, "start", "first_plan"):
+            raise InvalidConfig(f"pce_from must be 'start' or 'first_plan', got {self.pce_from!r}")
         if not self.prune_slack >= 0:
             raise InvalidConfig(f"prune_slack must be >= 0, got {self.prune_slack}")
 
@@ -252,6 +260,30 @@ class ChainBook:
             arr[i, : len(r)] = r
         self._segs_arr = arr
         return np.arange(first, len(self.chains))
+
+    def reprice(self, model) -> int:
+        """Price every segment not planned yet with ``model``'s PCE (one call) and make it the
+        book's model from now on (new segments too). Returns the number of rows priced."""
+        self.model = model
+        rows = np.flatnonzero(np.isnan(self.real))
+        if not len(rows) or model is None:
+            self.pred[rows] = 0.0
+            return len(rows)
+        from mjx_reorient.search.pce_inputs import pce_inputs
+
+        t = time.perf_counter()
+        keys = list(self._rows)
+        x = pce_inputs(
+            self,
+            [keys[r] for r in rows],
+            np.asarray([self._seg_a[r] for r in rows]),
+            np.asarray([self._seg_b[r] for r in rows]),
+            np.asarray([self._seg_carry[r] for r in rows]),
+        )
+        self.pred[rows] = np.asarray(model.pce(x), float).reshape(len(rows))
+        self.pce_time += time.perf_counter() - t
+        self.n_pce_calls += 1
+        return len(rows)
 
     # ------------------------------------------------------------- estimates
 
