@@ -106,6 +106,12 @@ class _Runner:
         self.arm_dof = np.array([m.jnt_dofadr[j] for j in joints])
         fj = [mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, j) for j in robot.FINGER_JOINTS]
         self.finger_dof = np.array([m.jnt_dofadr[j] for j in fj])
+        fa = self.finger_act  # its position-control parameters, restored at a release
+        self._finger_pos = (
+            m.actuator_gainprm[fa].copy(),
+            m.actuator_biasprm[fa].copy(),
+            m.actuator_forcerange[fa].copy(),
+        )
         self.tcp = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SITE, robot.TCP_SITE)
         self.is_object = np.zeros(m.ngeom, dtype=bool)
         self.is_object[self.scene.object_geoms] = True
@@ -254,7 +260,38 @@ class _Runner:
             if still >= need:
                 break
             self.step()
+        n = int(round(cfg.grip_ramp / self.dt)) if cfg.grip_force is not None else 0
+        f0 = self._squeeze_begin()
+        for k in range(1, n + 1):
+            self._squeeze(f0, k / n)
+            self.step()
         self._grasp_end()
+
+    # force-controlled grip: the actuator's force is biasprm[0] - kv qdot (no gain, no stiffness)
+
+    def _squeeze_begin(self) -> float:
+        """Switch the fingers to force control at their present force; returns it [N]."""
+        m, fa = self.model, self.finger_act
+        f0 = float(self.data.actuator_force[fa])
+        if self.cfg.grip_force is not None:
+            peak = 2.0 * self.cfg.grip_force  # one actuator, two pads through the coupling
+            m.actuator_gainprm[fa, 0] = 0.0
+            m.actuator_biasprm[fa, :2] = (f0, 0.0)
+            lo, hi = self._finger_pos[2]
+            m.actuator_forcerange[fa] = (min(lo, -peak), max(hi, peak))
+        return f0
+
+    def _squeeze(self, f0: float, frac: float) -> None:
+        """Closing force at ``frac`` of the ramp from ``f0`` to ``2 * grip_force``."""
+        peak = -2.0 * self.cfg.grip_force
+        self.model.actuator_biasprm[self.finger_act, 0] = f0 + (peak - f0) * min(1.0, frac)
+
+    def _position_fingers(self) -> None:
+        m, fa = self.model, self.finger_act
+        gain, bias, frange = self._finger_pos
+        m.actuator_gainprm[fa] = gain
+        m.actuator_biasprm[fa] = bias
+        m.actuator_forcerange[fa] = frange
 
     def _grasp_begin(self, width: float) -> tuple[float, float]:
         """Enter the holding state; returns the finger target's (start, end) of the close [m]."""
@@ -280,6 +317,7 @@ class _Runner:
         self.grasp_rel = None
         self.carrying = False
         self.release_z = float(self.data.qpos[self.oq + 2])
+        self._position_fingers()
         opening = robot.MAX_OPENING if width is None else float(width)
         self.data.ctrl[self.finger_act] = min(max(opening / 2, 0.0), robot.FINGER_MAX)
 
@@ -327,10 +365,23 @@ class _Runner:
         """A grasp's dwell: the arm holds still, the fingers close over ``close_time`` (or the
         dwell, if shorter) and stay closed until the dwell ends."""
         start, target = self._grasp_begin(width)
-        n = max(1, min(len(rows), int(round(self.cfg.close_time * traj.rate))))
+        ramp = int(round(self.cfg.grip_ramp * traj.rate)) if self.cfg.grip_force else 0
+        ramp = min(ramp, max(0, len(rows) - 1))  # the squeeze takes the dwell's last samples
+        close = len(rows) - ramp
+        n = max(1, min(close, int(round(self.cfg.close_time * traj.rate))))
+        f0 = 0.0
         for k, r in enumerate(rows, 1):
-            self.data.ctrl[self.finger_act] = start + (target - start) * min(1.0, k / n)
+            if k <= close:
+                self.data.ctrl[self.finger_act] = start + (target - start) * min(1.0, k / n)
+            else:
+                if k == close + 1:
+                    f0 = self._squeeze_begin()
+                self._squeeze(f0, (k - close) / ramp)
             self._track(traj.q[r], traj.qd[r])
+        if not ramp:
+            f0 = self._squeeze_begin()
+            if self.cfg.grip_force is not None:
+                self._squeeze(f0, 1.0)
         self._grasp_end()
 
     def follow_release(self, traj, rows: np.ndarray, width: float | None) -> None:

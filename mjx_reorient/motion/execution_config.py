@@ -31,6 +31,17 @@ class ExecConfig:
     grasp_squeeze: float = 0.01
     """At a grasp each finger's target is ``width / 2 - grasp_squeeze`` [m] (at least 0), so the
     position actuator squeezes with about ``kp * grasp_squeeze`` (10 N with kp = 1000 N/m)."""
+    grip_force: float | None = 70.0
+    """Force in [N] with which each pad presses on the object while it is held, as the Franka
+    Hand's force-controlled grasp (70 N continuous, 140 N peak): once the position-controlled
+    close has stopped on the object, the ``fingers`` actuator switches to force control (a
+    constant closing force ``2 * grip_force`` on the coupled finger joints, plus its damping) and
+    ramps to it over ``grip_ramp``; a release switches back to position control. None: position
+    control only, the pads then press with ``kp * grasp_squeeze / 2`` (about 5 N), under which
+    9 of 40 valid novel_dev plans slipped or turned in the pads."""
+    grip_ramp: float = 0.15
+    """Time in [s] over which the grip force ramps up after the close (the fingers' ramp stays
+    ``close_time``); the grasp ends (the object's place in the hand is taken) after it."""
     close_time: float = 0.25
     """Time in [s] over which the finger target ramps closed."""
     grasp_timeout: float = 1.0
@@ -114,6 +125,7 @@ class ExecConfig:
             "converge_timeout",
             "grasp_squeeze",
             "close_time",
+            "grip_ramp",
             "grasp_timeout",
             "stop_time",
             "release_time",
@@ -138,6 +150,14 @@ class ExecConfig:
         ):
             raise InvalidConfig(
                 f"ExecConfig.grip_friction must be >= 0, got {self.grip_friction!r}"
+            )
+        if self.grip_force is not None and not (
+            isinstance(self.grip_force, (int, float))
+            and math.isfinite(self.grip_force)
+            and self.grip_force > 0
+        ):
+            raise InvalidConfig(
+                f"ExecConfig.grip_force must be a positive number or None, got {self.grip_force!r}"
             )
         if self.follow_control not in ("position", "pd"):
             raise InvalidConfig(

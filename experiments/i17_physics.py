@@ -1,0 +1,199 @@
+"""Issue 17 item 5 (physics that holds): solve a problem set once, keep the plans, then replay
+them in MuJoCo physics under different :class:`ExecConfig` settings.
+
+    nice -n 10 .venv/bin/python experiments/i17_physics.py solve \\
+        --problems experiments/problems/novel_dev/problems --out out/i17p/plans
+    nice -n 10 .venv/bin/python experiments/i17_physics.py exec out/i17p/plans \\
+        --set grip_force=70 --out out/i17p/grip70.csv
+
+``exec`` writes one CSV row per solved plan that passes ``check``: physics success, the first
+failure event (as issue17_eval.py), the largest slip of the object in the tcp frame while held,
+the deepest held object-table contact and the physics wall time. ``--set KEY=VALUE`` overrides an
+``ExecConfig`` field (numbers, ``none``, ``true`` / ``false``). A broken plan file gives one line.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+import statistics
+import sys
+import time
+from collections import Counter
+from dataclasses import fields
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from issue17_eval import _events, _warm_grasps  # noqa: E402
+
+FIELDS = [
+    "plan",
+    "success",
+    "first",
+    "events",
+    "max_slip_mm",
+    "pos_err_mm",
+    "rot_err_deg",
+    "wall_s",
+    "sim_s",
+]
+
+
+def _value(text: str):
+    t = text.strip().lower()
+    if t == "none":
+        return None
+    if t in ("true", "false"):
+        return t == "true"
+    try:
+        return int(text)
+    except ValueError:
+        pass
+    try:
+        return float(text)
+    except ValueError:
+        return text
+
+
+def config_from(sets: list[str]):
+    from mjx_reorient.motion.execution import ExecConfig
+
+    names = {f.name for f in fields(ExecConfig)}
+    kw = {}
+    for s in sets or []:
+        k, sep, v = s.partition("=")
+        if not sep or k not in names:
+            raise SystemExit(
+                f"i17_physics: error: --set {s!r}: not KEY=VALUE of an ExecConfig field"
+            )
+        kw[k] = _value(v)
+    return ExecConfig(**kw)
+
+
+def cmd_solve(args) -> int:
+    from mjx_reorient.motion.plan import save_plan
+    from mjx_reorient.search.dispatch import solve
+    from mjx_reorient.search.solvers import SolverConfig
+    from mjx_reorient.world.problem import load_problem
+
+    for pf in sorted(args.problems.glob("*.json")):
+        dst = args.out / f"{pf.stem}.plan.json"
+        if dst.exists():
+            continue
+        problem = load_problem(pf)
+        cfg = SolverConfig(budget=args.budget)
+        _warm_grasps(problem, cfg)
+        t = time.perf_counter()
+        plan = solve(problem, args.solver, cfg)
+        save_plan(plan, dst, problem)
+        print(
+            json.dumps(
+                {"problem": pf.stem, "status": plan.status, "s": round(time.perf_counter() - t, 2)}
+            ),
+            flush=True,
+        )
+    return 0
+
+
+class _SlipProbe:
+    """Wraps a runner's step to record the largest slip of the held object in the tcp frame."""
+
+    def __init__(self):
+        self.max_slip = 0.0
+
+
+def _execute(plan, problem, cfg):
+    import numpy as np
+
+    from mjx_reorient.motion import execution
+
+    probe = _SlipProbe()
+    orig = execution._Runner.step
+
+    def step(self):
+        orig(self)
+        if self.grasp_rel is not None:
+            s = float(np.linalg.norm(self.object_in_tcp() - self.grasp_rel))
+            probe.max_slip = max(probe.max_slip, s)
+
+    execution._Runner.step = step
+    try:
+        res = execution.execute_plan(plan, problem, cfg)
+    finally:
+        execution._Runner.step = orig
+    return res, probe.max_slip
+
+
+def cmd_exec(args) -> int:
+    from mjx_reorient.errors import InvalidPlan
+    from mjx_reorient.motion.check import check_plan
+    from mjx_reorient.motion.plan import load_plan
+
+    cfg = config_from(args.set)
+    files = sorted(args.plans.glob("*.plan.json"))
+    if args.only:
+        files = [f for f in files if f.name.split(".")[0] in args.only]
+    if not files:
+        print(f"i17_physics: error: no *.plan.json in {args.plans}", file=sys.stderr)
+        return 2
+    rows = []
+    for pf in files:
+        try:
+            plan, problem = load_plan(pf)
+        except InvalidPlan as e:
+            print(f"i17_physics: {pf.name}: skipped: {e}", file=sys.stderr)
+            continue
+        if plan.status != "solved" or not check_plan(plan, problem).ok:
+            continue
+        res, slip = _execute(plan, problem, cfg)
+        ev = _events(res)
+        row = dict(
+            plan=pf.name.split(".")[0],
+            success=res.success,
+            first=ev[0][1] if ev else "",
+            events=" ".join(f"{r}@{t:.2f}" for t, r in ev)[:300],
+            max_slip_mm=round(slip * 1000, 2),
+            pos_err_mm=round(res.pos_err * 1000, 2),
+            rot_err_deg=round(float(res.rot_err) * 57.29578, 2),
+            wall_s=round(res.wall_time, 2),
+            sim_s=round(res.sim_time, 2),
+        )
+        rows.append(row)
+        print(json.dumps(row), flush=True)
+    if args.out:
+        args.out.parent.mkdir(parents=True, exist_ok=True)
+        with args.out.open("w", newline="") as f:
+            w = csv.DictWriter(f, FIELDS)
+            w.writeheader()
+            w.writerows(rows)
+    ok = sum(r["success"] for r in rows)
+    fails = Counter(r["first"] for r in rows if not r["success"])
+    print(
+        f"{len(rows)} valid plans, {ok} succeed ({100.0 * ok / max(1, len(rows)):.1f}%); "
+        f"first failures {dict(fails)}; physics wall median "
+        f"{statistics.median(r['wall_s'] for r in rows):.2f} s, sim median "
+        f"{statistics.median(r['sim_s'] for r in rows):.2f} s; settings {args.set or []}"
+    )
+    return 0
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    sub = ap.add_subparsers(dest="cmd", required=True)
+    s = sub.add_parser("solve")
+    s.add_argument("--problems", type=Path, required=True)
+    s.add_argument("--out", type=Path, required=True)
+    s.add_argument("--solver", default="anytime")
+    s.add_argument("--budget", type=float, default=10.0)
+    e = sub.add_parser("exec")
+    e.add_argument("plans", type=Path)
+    e.add_argument("--set", action="append", default=[], help="ExecConfig KEY=VALUE")
+    e.add_argument("--only", nargs="+")
+    e.add_argument("--out", type=Path)
+    args = ap.parse_args(argv)
+    return cmd_solve(args) if args.cmd == "solve" else cmd_exec(args)
+
+
+if __name__ == "__main__":
+    sys.exit(main())
