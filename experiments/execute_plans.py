@@ -33,6 +33,7 @@ def main(argv=None) -> int:
     if not files:
         print(f"execute_plans: error: no {args.glob} in {args.plans}", file=sys.stderr)
         return 2
+    from mjx_reorient.errors import InvalidPlan
     from mjx_reorient.motion.check import check_plan
     from mjx_reorient.motion.execution import ExecConfig, execute_plan
     from mjx_reorient.motion.plan import load_plan
@@ -50,7 +51,12 @@ def main(argv=None) -> int:
         for pf in files:
             if pf.name in done:
                 continue
-            plan, problem = load_plan(pf)
+            try:
+                plan, problem = load_plan(pf)
+            except InvalidPlan as e:  # one line, not a traceback; the rows so far are kept
+                msg = str(e) if str(pf) in str(e) else f"{pf}: {e}"
+                print(f"execute_plans: error: {msg}", file=sys.stderr)
+                return 2
             row = {"plan": pf.name, "status": plan.status}
             if plan.status == "solved":
                 rep = check_plan(plan, problem)
