@@ -23,6 +23,7 @@ from __future__ import annotations
 import time
 import zlib
 from dataclasses import dataclass, field, replace
+from functools import partial
 
 import numpy as np
 
@@ -205,16 +206,22 @@ class Sequencer:
 
     # -------------------------------------------------------------- primitives
 
-    def _ik(self, target: np.ndarray, q_seed: np.ndarray):
-        """Collision-free IK in the checker's current state, memoised on (target, seed, state)."""
+    def _ik(self, target: np.ndarray, q_seed: np.ndarray, exact: bool = False):
+        """Collision-free IK in the checker's current state, memoised on (target, seed, state);
+        ``exact``: free of real penetration only (no padding), for the ends of straight moves,
+        which are checked exactly."""
         key = (
             np.asarray(target, dtype=float).tobytes(),
             np.asarray(q_seed, dtype=float).tobytes(),
             self._state,
+            exact,
         )
         if key not in self._ik_cache:
+            valid = self.checker.is_valid
+            if exact:
+                valid = partial(self.checker.is_valid, exact=True)
             self._ik_cache[key] = solve_ik(
-                self.scene, target, q_seed, self.config.ik, validity_fn=self.checker.is_valid
+                self.scene, target, q_seed, self.config.ik, validity_fn=valid
             )
         return self._ik_cache[key]
 
@@ -347,6 +354,11 @@ class Sequencer:
         if lift is None:
             return None, None, None, "straight lift is blocked"
         ik = self._ik(t_place, lift[-1])
+        if not ik.success:
+            # The placement is the bottom of the straight set-down, which is checked exactly (no
+            # padding); its top, the transit's end, keeps the padding. A target pose closer to
+            # clutter than the padding (a problem's goal 1.2 mm from a box) is reachable so.
+            ik = self._ik(t_place, lift[-1], exact=True)
         if not ik.success:
             return lift, None, None, "no collision-free IK solution for the placement"
         down_rev = self._straight(ik.q, _translate(t_place, world=lift_w))

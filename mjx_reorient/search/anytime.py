@@ -43,6 +43,7 @@ import numpy as np
 from mjx_reorient.motion.grasp_table import GraspTable
 from mjx_reorient.motion.plan import Plan
 from mjx_reorient.motion.planning import PlannerConfig
+from mjx_reorient.motion.rest_contact import clutter_clearance
 from mjx_reorient.motion.sequence import Sequencer
 from mjx_reorient.search import lazy_pce
 from mjx_reorient.search.candidates import (
@@ -332,7 +333,7 @@ class Search:
             detail = ", ".join(
                 f"{v}x {k}" for k, v in sorted(self.reasons.items(), key=lambda kv: -kv[1])[:3]
             )
-            if not self.n_planned and not self.out_of_time:
+            if not self.n_planned and not self.reasons and not self.out_of_time:
                 detail = "no grasp usable at both ends of any candidate"
             reason = f"{why} ({self.n_planned} sequences tried{': ' + detail if detail else ''})"
             v = self.verdict()
@@ -363,8 +364,21 @@ class Search:
                 gc = self.grasp_cands
             except OutOfTime:
                 pass
+        touching = None
+        for end, pose in (("start", self.problem.start_pose), ("goal", self.problem.goal_pose)):
+            dist, item = clutter_clearance(self.sq.checker, pose)
+            if dist < 0 and touching is None:
+                touching = (end, dist, item)
         v = no_plan_verdict(
-            gc, n_s, n_g, self.n_planned, self.reasons, self.out_of_time, self.interrupted
+            gc,
+            n_s,
+            n_g,
+            self.n_planned,
+            self.reasons,
+            self.out_of_time,
+            self.interrupted,
+            touching=touching,
+            n_screened=self.n_screened,
         )
         if v.code == "ik_unreachable" and "ik_unreachable" not in self.kinds:
             v = Verdict(

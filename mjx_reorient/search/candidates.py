@@ -40,6 +40,7 @@ from scipy.spatial.transform import Rotation, Slerp
 from mjx_reorient.errors import InvalidConfig
 from mjx_reorient.geometry import matrix_to_pose, pose_to_matrix
 from mjx_reorient.motion.prefilter import pose_factor
+from mjx_reorient.search import chain_proof
 from mjx_reorient.world.placements import resting_height, resting_orientations
 
 __all__ = [
@@ -54,7 +55,10 @@ __all__ = [
 VERDICTS = (
     "no_grasp_at_start",
     "no_grasp_at_goal",
+    "start_touches_clutter",
+    "goal_touches_clutter",
     "no_chain",
+    "chain_too_long",
     "no_shared_grasp",
     "ik_unreachable",
     "planning_failed",
@@ -65,9 +69,13 @@ VERDICTS = (
 
 * ``no_grasp_at_start`` / ``no_grasp_at_goal``: no grasp of the object has a free hand at that
   pose (impossible for this hand);
-* ``no_chain``: no chain of up to ``max_depth`` intermediate poses (any of the bases, any yaw,
-  anywhere on the table) shares grasps between start and goal, by the table test alone
-  (impossible for this hand within the orientations considered);
+* ``start_touches_clutter`` / ``goal_touches_clutter``: the object resting at that pose
+  already penetrates a clutter item; the held object may touch no clutter and the grasp fixes
+  it where it rests, so no plan passes ``check`` (impossible as posed);
+* ``no_chain``: no chain of intermediate resting poses of any length (every resting orientation
+  of the hull, any yaw, anywhere on the table) shares grasps between start and goal, by the
+  table test alone (:mod:`~mjx_reorient.search.chain_proof`; impossible for this hand and grasp
+  set); ``chain_too_long``: the shortest such chain has more than ``max_depth`` poses;
 * ``no_shared_grasp``: no candidate of the set shares a grasp with both ends at its real pose
   (clutter included), though the table test allowed one (or the paper's set, which proves
   nothing);
@@ -447,13 +455,17 @@ def grasp_candidates(
             else:
                 chains.append(tuple(rows))
         if not paths and len(bridge) == 0:
-            verdict = Verdict(
-                "no_chain",
-                f"no chain of up to {max_depth} intermediate poses shares grasps between start "
-                f"and goal ({len(rots)} resting orientations, any yaw and position; "
-                f"{int(s_mask.sum())} grasps free at the start, {int(g_mask.sum())} at the goal): "
-                "impossible for this hand within these poses",
+            v = chain_proof.no_chain(
+                obj,
+                tb.height,
+                lambda r, h: _table_masks(table, r, h),
+                len(table.grasps.width),
+                (rots, heights, full),
+                s_mask,
+                g_mask,
+                max_depth,
             )
+            verdict = Verdict(*v) if v else None
     elif len(bridge) == 0 and max_depth < 2:
         verdict = Verdict(
             "no_chain",
@@ -471,6 +483,8 @@ def no_plan_verdict(
     reasons: dict[str, int],
     out_of_time: bool,
     interrupted: bool,
+    touching: tuple[str, float, str] | None = None,
+    n_screened: int = 0,
 ) -> Verdict:
     """The verdict of a search that found no plan (see :data:`VERDICTS`).
 
@@ -481,10 +495,21 @@ def no_plan_verdict(
         n_planned: chains planned for real.
         reasons: failure reasons of the planned chains and their counts.
         out_of_time, interrupted: how the search ended.
+        touching: ``(end, distance [m], item)`` when the object resting at the start or the goal
+            penetrates a clutter item (:func:`~mjx_reorient.motion.rest_contact.clutter_clearance`).
+        n_screened: chains the exact pre-filter showed to fail (their reasons are in ``reasons``).
     """
     if n_start == 0 or n_goal == 0:
         end = "start" if n_start == 0 else "goal"
         return Verdict(f"no_grasp_at_{end}", f"no grasp has a free hand at the {end} pose")
+    if touching is not None:
+        end, dist, item = touching
+        return Verdict(
+            f"{end}_touches_clutter",
+            f"the object resting at the {end} pose penetrates clutter {item!r} "
+            f"{-dist * 1000:.2f} mm deep; a held object may touch no clutter and the grasp fixes "
+            "it where it rests, so no plan can pass check: impossible as posed",
+        )
     if cands is not None and cands.verdict is not None:
         return cands.verdict
     if interrupted:
@@ -494,10 +519,11 @@ def no_plan_verdict(
             "budget_exhausted",
             f"not found within the budget ({n_planned} chains planned, more untried)",
         )
-    if n_planned == 0:
+    if n_planned == 0 and not reasons:
         return Verdict(
             "ik_unreachable",
             "grasps are shared between the poses but the arm reaches none of them where needed",
         )
     top = ", ".join(f"{v}x {k}" for k, v in sorted(reasons.items(), key=lambda kv: -kv[1])[:2])
-    return Verdict("planning_failed", f"every chain tried failed ({n_planned}: {top})")
+    tried = f"{n_planned} planned, {n_screened} failed the pre-filter" if n_screened else n_planned
+    return Verdict("planning_failed", f"every chain tried failed ({tried}: {top})")

@@ -1,0 +1,42 @@
+"""How close the object resting at a pose is to the clutter (the true geometry, no padding).
+
+A plan's rules (:func:`~mjx_reorient.motion.check.check_plan`) forbid the held object to touch
+clutter at all: the grasp fixes the object where it rests, so an object that already penetrates
+a clutter item at the start (or a goal that does) leaves no valid plan, whatever the grasp. The
+solvers' verdict names that case (issue 17) instead of "not found".
+"""
+
+from __future__ import annotations
+
+import mujoco
+import numpy as np
+
+from mjx_reorient.motion.contacts import CLUTTER
+
+__all__ = ["clutter_clearance"]
+
+
+def clutter_clearance(checker, pose: np.ndarray, max_distance: float = 0.05) -> tuple[float, str]:
+    """Smallest signed distance [m] between the object resting at ``pose`` (7,) and any clutter
+    item of ``checker``'s scene (negative: penetration), and that item's body name.
+
+    Distances above ``max_distance`` are reported as ``max_distance`` (name ``""`` when no item
+    is that close). The checker is left released with the object at ``pose``.
+
+    Args:
+        checker: a :class:`~mjx_reorient.motion.collision.CollisionChecker`.
+        pose: (7,) object pose.
+        max_distance: [m] search radius.
+    """
+    m, d = checker.model, checker.data
+    checker.release(object_pose=pose)
+    mujoco.mj_kinematics(m, d)
+    clutter = [int(g) for g in checker.env_geoms if checker.roles[g] == CLUTTER]
+    best, name = float(max_distance), ""
+    fromto = np.zeros(6)
+    for a in checker.object_geoms:
+        for b in clutter:
+            dist = float(mujoco.mj_geomDistance(m, d, int(a), b, float(max_distance), fromto))
+            if dist < best:
+                best, name = dist, m.body(int(m.geom_bodyid[b])).name
+    return best, name
