@@ -33,6 +33,7 @@ FIELDS = [
     "first",
     "events",
     "max_slip_mm",
+    "max_table_mm",
     "pos_err_mm",
     "rot_err_deg",
     "wall_s",
@@ -96,33 +97,44 @@ def cmd_solve(args) -> int:
     return 0
 
 
-class _SlipProbe:
-    """Wraps a runner's step to record the largest slip of the held object in the tcp frame."""
-
-    def __init__(self):
-        self.max_slip = 0.0
-
-
-def _execute(plan, problem, cfg):
+def _execute(plan, problem, cfg, timed=False):
+    """execute_plan, also measuring the largest slip [m] of the held object in the tcp frame
+    and the deepest object-table contact [m] while it is held (the step wrapped, not changed)."""
     import numpy as np
 
     from mjx_reorient.motion import execution
 
-    probe = _SlipProbe()
+    seen = {"slip": 0.0, "table": 0.0}
     orig = execution._Runner.step
 
     def step(self):
         orig(self)
         if self.grasp_rel is not None:
             s = float(np.linalg.norm(self.object_in_tcp() - self.grasp_rel))
-            probe.max_slip = max(probe.max_slip, s)
+            seen["slip"] = max(seen["slip"], s)
+        if self.state != execution.ContactState.FREE and self.data.ncon:
+            c = self.data.contact
+            g, dist = c.geom[: self.data.ncon], c.dist[: self.data.ncon]
+            tab = self.scene.table_geom
+            hit = ((g[:, 0] == tab) & self.is_object[g[:, 1]]) | (
+                (g[:, 1] == tab) & self.is_object[g[:, 0]]
+            )
+            if hit.any():
+                seen["table"] = max(seen["table"], float(-dist[hit].min()))
 
     execution._Runner.step = step
     try:
-        res = execution.execute_plan(plan, problem, cfg)
+        traj = None
+        if timed:  # the plan's jerk-limited trajectory (mjx-reorient execute --timed)
+            from mjx_reorient.motion.trajectory import time_plan
+            from mjx_reorient.world import robot
+
+            q0 = problem.robot_q if problem.robot_q is not None else robot.HOME_Q
+            traj = time_plan(plan.steps, q0)
+        res = execution.execute_plan(plan, problem, cfg, trajectory=traj)
     finally:
         execution._Runner.step = orig
-    return res, probe.max_slip
+    return res, seen["slip"], seen["table"]
 
 
 def cmd_exec(args) -> int:
@@ -146,7 +158,7 @@ def cmd_exec(args) -> int:
             continue
         if plan.status != "solved" or not check_plan(plan, problem).ok:
             continue
-        res, slip = _execute(plan, problem, cfg)
+        res, slip, table = _execute(plan, problem, cfg, args.timed)
         ev = _events(res)
         row = dict(
             plan=pf.name.split(".")[0],
@@ -154,6 +166,7 @@ def cmd_exec(args) -> int:
             first=ev[0][1] if ev else "",
             events=" ".join(f"{r}@{t:.2f}" for t, r in ev)[:300],
             max_slip_mm=round(slip * 1000, 2),
+            max_table_mm=round(table * 1000, 2),
             pos_err_mm=round(res.pos_err * 1000, 2),
             rot_err_deg=round(float(res.rot_err) * 57.29578, 2),
             wall_s=round(res.wall_time, 2),
@@ -174,6 +187,7 @@ def cmd_exec(args) -> int:
         f"first failures {dict(fails)}; physics wall median "
         f"{statistics.median(r['wall_s'] for r in rows):.2f} s, sim median "
         f"{statistics.median(r['sim_s'] for r in rows):.2f} s; settings {args.set or []}"
+        + (" timed" if args.timed else "")
     )
     return 0
 
@@ -190,6 +204,7 @@ def main(argv=None) -> int:
     e.add_argument("plans", type=Path)
     e.add_argument("--set", action="append", default=[], help="ExecConfig KEY=VALUE")
     e.add_argument("--only", nargs="+")
+    e.add_argument("--timed", action="store_true", help="follow the timed trajectory")
     e.add_argument("--out", type=Path)
     args = ap.parse_args(argv)
     return cmd_solve(args) if args.cmd == "solve" else cmd_exec(args)

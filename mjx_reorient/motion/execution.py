@@ -17,8 +17,10 @@ not holding, held object-clutter, held object-table away from the pick and place
 drop (the object slipping in the grasp, losing either pad while carried, or falling after a
 release). :attr:`ExecResult.failed_rules` names what failed.
 
-By default a move's actuator targets run linearly between waypoints at ``max_joint_speed`` and the
-arm is waited for after each move. Given a timed trajectory
+By default a move's actuator targets run linearly between waypoints at ``max_joint_speed``, with
+a speed ramp of ``max_joint_accel`` at the move's start and end, and the arm is waited for after
+each move. A grasp closes the fingers under position control until they stop on the object, then
+squeezes with ``grip_force`` (force control, the Franka Hand's 70 N) until the release. Given a timed trajectory
 (:func:`mjx_reorient.motion.trajectory.time_plan`), :func:`execute_plan` instead follows its
 samples at its rate, as a real Panda would (``follow_control``: PD or position targets), with the
 fingers closing and opening during its grasp and release dwells and no waiting.
@@ -37,6 +39,7 @@ import numpy as np
 from mjx_reorient.errors import InvalidConfig, InvalidPlan
 from mjx_reorient.motion.contacts import ContactPolicy, ContactState
 from mjx_reorient.motion.execution_config import ExecConfig, ExecResult
+from mjx_reorient.motion.execution_grip import ForceGrip, timed_targets
 from mjx_reorient.motion.plan import Plan, Step, pose_error
 from mjx_reorient.motion.recorder import VideoRecorder
 from mjx_reorient.world import robot
@@ -106,12 +109,7 @@ class _Runner:
         self.arm_dof = np.array([m.jnt_dofadr[j] for j in joints])
         fj = [mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, j) for j in robot.FINGER_JOINTS]
         self.finger_dof = np.array([m.jnt_dofadr[j] for j in fj])
-        fa = self.finger_act  # its position-control parameters, restored at a release
-        self._finger_pos = (
-            m.actuator_gainprm[fa].copy(),
-            m.actuator_biasprm[fa].copy(),
-            m.actuator_forcerange[fa].copy(),
-        )
+        self.grip = ForceGrip(m, self.finger_act, config.grip_force)
         self.tcp = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SITE, robot.TCP_SITE)
         self.is_object = np.zeros(m.ngeom, dtype=bool)
         self.is_object[self.scene.object_geoms] = True
@@ -227,17 +225,11 @@ class _Runner:
         """Track waypoints (N, 7); True if the arm converged on the last one."""
         d, cfg = self.data, self.cfg
         arm = self.scene.arm_qpos
-        prev = d.ctrl[self.arm_act].copy()
-        for target in q:
-            dur = float(np.abs(target - prev).max()) / cfg.max_joint_speed
-            n = max(1, int(math.ceil(dur / self.dt - 1e-9)))
-            for k in range(1, n + 1):
-                d.ctrl[self.arm_act] = prev + (target - prev) * (k / n)
-                self.step()
-                self.max_track = max(
-                    self.max_track, float(np.abs(d.qpos[arm] - d.ctrl[self.arm_act]).max())
-                )
-            prev = target
+        path = np.vstack([d.ctrl[self.arm_act], q])
+        for target in timed_targets(path, cfg.max_joint_speed, cfg.max_joint_accel, self.dt):
+            d.ctrl[self.arm_act] = target
+            self.step()
+            self.max_track = max(self.max_track, float(np.abs(d.qpos[arm] - target).max()))
         for _ in range(int(round(cfg.converge_timeout / self.dt))):
             if (
                 np.abs(d.qpos[arm] - q[-1]).max() < cfg.converge_tol
@@ -261,37 +253,11 @@ class _Runner:
                 break
             self.step()
         n = int(round(cfg.grip_ramp / self.dt)) if cfg.grip_force is not None else 0
-        f0 = self._squeeze_begin()
+        f0 = self.grip.begin(self.data)
         for k in range(1, n + 1):
-            self._squeeze(f0, k / n)
+            self.grip.ramp(f0, k / n)
             self.step()
         self._grasp_end()
-
-    # force-controlled grip: the actuator's force is biasprm[0] - kv qdot (no gain, no stiffness)
-
-    def _squeeze_begin(self) -> float:
-        """Switch the fingers to force control at their present force; returns it [N]."""
-        m, fa = self.model, self.finger_act
-        f0 = float(self.data.actuator_force[fa])
-        if self.cfg.grip_force is not None:
-            peak = 2.0 * self.cfg.grip_force  # one actuator, two pads through the coupling
-            m.actuator_gainprm[fa, 0] = 0.0
-            m.actuator_biasprm[fa, :2] = (f0, 0.0)
-            lo, hi = self._finger_pos[2]
-            m.actuator_forcerange[fa] = (min(lo, -peak), max(hi, peak))
-        return f0
-
-    def _squeeze(self, f0: float, frac: float) -> None:
-        """Closing force at ``frac`` of the ramp from ``f0`` to ``2 * grip_force``."""
-        peak = -2.0 * self.cfg.grip_force
-        self.model.actuator_biasprm[self.finger_act, 0] = f0 + (peak - f0) * min(1.0, frac)
-
-    def _position_fingers(self) -> None:
-        m, fa = self.model, self.finger_act
-        gain, bias, frange = self._finger_pos
-        m.actuator_gainprm[fa] = gain
-        m.actuator_biasprm[fa] = bias
-        m.actuator_forcerange[fa] = frange
 
     def _grasp_begin(self, width: float) -> tuple[float, float]:
         """Enter the holding state; returns the finger target's (start, end) of the close [m]."""
@@ -317,7 +283,7 @@ class _Runner:
         self.grasp_rel = None
         self.carrying = False
         self.release_z = float(self.data.qpos[self.oq + 2])
-        self._position_fingers()
+        self.grip.position()
         opening = robot.MAX_OPENING if width is None else float(width)
         self.data.ctrl[self.finger_act] = min(max(opening / 2, 0.0), robot.FINGER_MAX)
 
@@ -363,7 +329,8 @@ class _Runner:
 
     def follow_grasp(self, traj, rows: np.ndarray, width: float) -> None:
         """A grasp's dwell: the arm holds still, the fingers close over ``close_time`` (or the
-        dwell, if shorter) and stay closed until the dwell ends."""
+        dwell, if shorter) and stay closed; the dwell's last ``grip_ramp`` seconds ramp up the
+        grip force."""
         start, target = self._grasp_begin(width)
         ramp = int(round(self.cfg.grip_ramp * traj.rate)) if self.cfg.grip_force else 0
         ramp = min(ramp, max(0, len(rows) - 1))  # the squeeze takes the dwell's last samples
@@ -375,13 +342,13 @@ class _Runner:
                 self.data.ctrl[self.finger_act] = start + (target - start) * min(1.0, k / n)
             else:
                 if k == close + 1:
-                    f0 = self._squeeze_begin()
-                self._squeeze(f0, (k - close) / ramp)
+                    f0 = self.grip.begin(self.data)
+                self.grip.ramp(f0, (k - close) / ramp)
             self._track(traj.q[r], traj.qd[r])
         if not ramp:
-            f0 = self._squeeze_begin()
+            f0 = self.grip.begin(self.data)
             if self.cfg.grip_force is not None:
-                self._squeeze(f0, 1.0)
+                self.grip.ramp(f0, 1.0)
         self._grasp_end()
 
     def follow_release(self, traj, rows: np.ndarray, width: float | None) -> None:

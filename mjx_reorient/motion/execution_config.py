@@ -21,6 +21,13 @@ class ExecConfig:
     max_joint_speed: float = 1.0
     """Speed limit in [rad/s] of every arm joint; each segment between waypoints lasts
     ``max |dq| / max_joint_speed`` and the actuator targets move linearly along it."""
+    max_joint_accel: float | None = 5.0
+    """Acceleration in [rad/s^2] of a move's start and end: the targets' speed ramps up from 0
+    to ``max_joint_speed`` and back down over ``max_joint_speed / max_joint_accel`` seconds
+    (on the path's full-speed time, so the fastest joint accelerates at about this; the Panda's
+    published limits are 7.5-20 rad/s^2); None: the targets start and stop at full speed, as a
+    robot cannot: a set-down then ends with the object hitting the table at up to 0.7 m/s (3.4 mm
+    deep into it under a 70 N grip on novel_dev n046_slab)."""
     converge_tol: float = 2e-3
     """After a move the arm has converged when every joint is within this of the last
     waypoint, in [rad] ..."""
@@ -142,6 +149,15 @@ class ExecConfig:
         ):
             raise InvalidConfig(
                 f"ExecConfig.timestep must be in (0, 0.01] s, got {self.timestep!r}"
+            )
+        if self.max_joint_accel is not None and not (
+            isinstance(self.max_joint_accel, (int, float))
+            and math.isfinite(self.max_joint_accel)
+            and self.max_joint_accel > 0
+        ):
+            raise InvalidConfig(
+                "ExecConfig.max_joint_accel must be a positive number or None, "
+                f"got {self.max_joint_accel!r}"
             )
         if self.impratio is not None and not self.impratio >= 1:
             raise InvalidConfig(f"ExecConfig.impratio must be >= 1, got {self.impratio!r}")
