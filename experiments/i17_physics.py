@@ -25,7 +25,7 @@ from dataclasses import fields
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from issue17_eval import _events, _warm_grasps  # noqa: E402
+from issue17_eval import _events, _hold_config, _warm_grasps  # noqa: E402
 
 FIELDS = [
     "plan",
@@ -84,6 +84,17 @@ def cmd_solve(args) -> int:
             continue
         problem = load_problem(pf)
         cfg = SolverConfig(budget=args.budget)
+        if args.set_down_clearance is not None:  # a proposed SequenceConfig field
+            from dataclasses import fields, replace
+
+            if "set_down_clearance" not in {f.name for f in fields(cfg.sequence)}:
+                raise SystemExit("i17_physics: error: this code has no set_down_clearance")
+            seq = replace(cfg.sequence, set_down_clearance=args.set_down_clearance)
+            cfg = replace(cfg, sequence=seq)
+        if args.hold_weight is not None:  # the grasp hold ranking (GraspConfig.hold_weight)
+            from dataclasses import replace
+
+            cfg = replace(cfg, grasps=_hold_config(problem, cfg, args.hold_weight))
         _warm_grasps(problem, cfg)
         t = time.perf_counter()
         plan = solve(problem, args.solver, cfg)
@@ -200,6 +211,8 @@ def main(argv=None) -> int:
     s.add_argument("--out", type=Path, required=True)
     s.add_argument("--solver", default="anytime")
     s.add_argument("--budget", type=float, default=10.0)
+    s.add_argument("--hold-weight", type=float, default=None)
+    s.add_argument("--set-down-clearance", type=float, default=None, help="[m]")
     e = sub.add_parser("exec")
     e.add_argument("plans", type=Path)
     e.add_argument("--set", action="append", default=[], help="ExecConfig KEY=VALUE")
