@@ -11,6 +11,7 @@ from __future__ import annotations
 import mujoco
 import numpy as np
 
+from mjx_reorient.geometry import check_pose
 from mjx_reorient.motion.contacts import CLUTTER
 
 __all__ = ["clutter_clearance"]
@@ -21,15 +22,17 @@ def clutter_clearance(checker, pose: np.ndarray, max_distance: float = 0.05) -> 
     item of ``checker``'s scene (negative: penetration), and that item's body name.
 
     Distances above ``max_distance`` are reported as ``max_distance`` (name ``""`` when no item
-    is that close). The checker is left released with the object at ``pose``.
+    is that close). The checker's own state is not changed (a private ``MjData``).
 
     Args:
         checker: a :class:`~mjx_reorient.motion.collision.CollisionChecker`.
-        pose: (7,) object pose.
+        pose: (7,) object pose ``[x, y, z, qw, qx, qy, qz]``.
         max_distance: [m] search radius.
     """
-    m, d = checker.model, checker.data
-    checker.release(object_pose=pose)
+    m = checker.model
+    d = mujoco.MjData(m)
+    d.qpos[:] = checker.data.qpos
+    d.qpos[checker.object_qpos : checker.object_qpos + 7] = check_pose(pose, "object pose")
     mujoco.mj_kinematics(m, d)
     clutter = [int(g) for g in checker.env_geoms if checker.roles[g] == CLUTTER]
     best, name = float(max_distance), ""

@@ -40,6 +40,7 @@ from mjx_reorient.motion.costs import (
 from mjx_reorient.motion.ik import IKConfig, solve_ik, tcp_pose
 from mjx_reorient.motion.plan import Step
 from mjx_reorient.motion.planning import PlannerConfig, plan_path
+from mjx_reorient.motion.rest_contact import clutter_clearance
 from mjx_reorient.world import robot
 from mjx_reorient.world.problem import Problem
 from mjx_reorient.world.scene import Scene
@@ -185,6 +186,7 @@ class Sequencer:
         self._cache: dict = {}
         self._ik_cache: dict = {}
         self._straight_cache: dict = {}
+        self._near: dict = {}
         self._state: tuple = ()
         self.n_segments_planned = 0
         self.n_transits = 0
@@ -224,6 +226,15 @@ class Sequencer:
                 self.scene, target, q_seed, self.config.ik, validity_fn=valid
             )
         return self._ik_cache[key]
+
+    def _inside_padding(self, object_pose: np.ndarray) -> bool:
+        """Whether the object resting at ``object_pose`` is closer to a clutter item than the
+        checker's padding (then no padded placement there exists); memoised per pose."""
+        key = np.asarray(object_pose, dtype=float).tobytes()
+        if key not in self._near:
+            dist, _ = clutter_clearance(self.checker, object_pose, 2.0 * self.checker.padding)
+            self._near[key] = dist < self.checker.padding
+        return self._near[key]
 
     def reachable(self, object_pose: np.ndarray, t_grasp: np.ndarray) -> bool:
         """Whether the grasp ``t_grasp`` (4, 4) of the object resting at ``object_pose`` has a
@@ -354,7 +365,7 @@ class Sequencer:
         if lift is None:
             return None, None, None, "straight lift is blocked"
         ik = self._ik(t_place, lift[-1])
-        if not ik.success:
+        if not ik.success and self._inside_padding(target_pose):
             # The placement is the bottom of the straight set-down, which is checked exactly (no
             # padding); its top, the transit's end, keeps the padding. A target pose closer to
             # clutter than the padding (a problem's goal 1.2 mm from a box) is reachable so.
