@@ -115,3 +115,27 @@ def test_no_pce_call_before_the_first_plan(problem):
     t0 = time.perf_counter()
     plan = solve_anytime(problem, SolverConfig(budget=6.0), start)
     assert plan.status == "solved" and start.calls[0][0] < t0 + plan.first_solution_s
+
+
+def test_first_pass_model_is_a_pose_pce_named_by_the_model(tmp_path, problem):
+    from solver_model import write_test_model
+
+    from mjx_reorient.learn.infer import load_model
+    from mjx_reorient.search.anytime import Search
+
+    write_test_model(tmp_path / "cheap")
+    model = RecordingModel()
+    model.model_dir = tmp_path / "main"
+    model.model_dir.mkdir()
+    model.meta["solver"]["first_pass_model"] = "../cheap"
+    s = Search(problem, SolverConfig(budget=5.0), model, "anytime", None)
+    assert lazy_pce.begin(s)
+    stand_in = s.book.model
+    assert isinstance(stand_in, lazy_pce.FirstPlanStandIn) and stand_in.model is model
+    x = np.random.default_rng(1).normal(size=(4, stand_in.cheap.input_dim)).astype(np.float32)
+    assert np.allclose(stand_in.pce(x), load_model(tmp_path / "cheap").pce(x))
+    assert s.timing["first_pass_model"] == "../cheap"
+    model.meta["solver"]["first_pass_model"] = str(ROOT / "models" / "scene_pce")
+    s = Search(problem, SolverConfig(budget=5.0), model, "anytime", None)
+    with pytest.raises(InvalidModel, match="not a pose-encoded PCE"):
+        lazy_pce.begin(s)
