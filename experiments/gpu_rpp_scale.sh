@@ -17,7 +17,7 @@ JAX_PLATFORMS=cpu python3 experiments/rpp_at_scale.py pool --seeds "${POOL:-0:40
   --out /tmp/rpp_pool --time-limit "${POOL_S:-270}" >> "$OUT/steps.txt" 2>> "$OUT/err.txt"
 log pool
 timeout "${TRAIN_S:-90}" python3 -m mjx_reorient.learn.rpp_feat_train --pool /tmp/rpp_pool \
-  --pce models/default --out /tmp/rpp_model --steps "${STEPS:-30000}" --save-tables "$OUT/tables.npz" > "$OUT/train.log" 2>&1
+  --pce models/paper_mlp --out /tmp/rpp_model --steps "${STEPS:-30000}" --save-tables "$OUT/tables.npz" > "$OUT/train.log" 2>&1
 log "train rc=$?"
 timeout 40 python3 -m mjx_reorient.cli.main eval-rpp --model /tmp/rpp_model --n 1200 \
   --ref-cache /tmp/rpp_ref/test --json "$OUT/eval_rpp.json" > "$OUT/eval_rpp.txt" 2>&1

@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# Rebuild the scene PCE model (models/scene_pce; MODEL=dir for another) from nothing with fixed seeds (issue 15): solver-domain labels, stages
+# Rebuild the default model (models/default: the scene PCE, priced from the first plan on; MODEL=dir for another) from nothing with fixed seeds (issue 15): solver-domain labels, stages
 # I-III, export, copy. Labels are resumable: run it again after an interruption to continue.
 #
 #   experiments/rebuild_default_model.sh                 # everything (hours on a 2-core CPU)
@@ -15,7 +15,7 @@ OUT=${OUT:-out/e15}
 BATCHES=${BATCHES:-"0 1 2 3 4 5 6 7 8 9"}
 STAGES=${STAGES:-"1 2 3"}
 RUN=${RUN:-default-rebuild}
-MODEL=${MODEL:-models/scene_pce}
+MODEL=${MODEL:-models/default}
 SEED=${SEED:-1}
 mkdir -p "$OUT"
 $MJX labels --n 0 --n-test 3000 --seed 151 --scenes 9000..9059 --objects test --backend cpu \

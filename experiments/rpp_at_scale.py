@@ -4,7 +4,7 @@
     python experiments/rpp_at_scale.py pool --seeds 0:2400 --workers 16 --out /tmp/pool --time-limit 300
     python experiments/rpp_at_scale.py refs --seeds 7000000:7001000 --workers 16 \\
         --cache out/rpp_ref/test --time-limit 150
-    python -m mjx_reorient.learn.rpp_feat_train --pool /tmp/pool --pce models/default --out M
+    python -m mjx_reorient.learn.rpp_feat_train --pool /tmp/pool --pce models/paper_mlp --out M
     .venv/bin/mjx-reorient eval-rpp --model M --n 1000 --ref-cache out/rpp_ref/test
 
 ``pool`` builds :func:`~mjx_reorient.learn.rpp_pool.load_entry` for every training seed (a library

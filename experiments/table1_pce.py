@@ -2,7 +2,7 @@
 against real planning's time per query, on held-out samples of the training scenes and on unseen
 scenes and objects.
 
-    .venv/bin/python experiments/table1_pce.py --model models/default \\
+    .venv/bin/python experiments/table1_pce.py --model models/paper_mlp \\
         --real-n 40 \\
         --out experiments/results/2026-12-15/table1
 

@@ -136,3 +136,23 @@ def test_infer_imports_no_jax(trained):
         "assert not bad, bad"
     )
     subprocess.run([sys.executable, "-c", code], check=True, timeout=60)
+
+
+def test_merge_pce_keeps_the_base_folders_solver_settings(trained, tmp_path):
+    """Rebuilding ``models/default`` (``merge_pce`` into itself) keeps ``"solver"`` (pce_from)."""
+    from mjx_reorient.learn.export import merge_pce
+
+    root, _labels, s = trained
+    base = tmp_path / "base"
+    export_run(s.run_dir, base)
+    meta = json.loads((base / "model.json").read_text())
+    meta["solver"] = {"pce_from": "first_plan"}
+    (base / "model.json").write_text(json.dumps(meta))
+    (base / "README.md").write_text("kept")
+    merge_pce(s.run_dir, base, base)
+    out = json.loads((base / "model.json").read_text())
+    assert out["solver"] == {"pce_from": "first_plan"}
+    assert (base / "README.md").read_text() == "kept"
+    assert load_model(base).pce(np.zeros((2, 12), np.float32)).shape == (2,)
+    merge_pce(s.run_dir, root / "m2", tmp_path / "plain")  # a base without it gets none
+    assert "solver" not in json.loads((tmp_path / "plain" / "model.json").read_text())

@@ -64,8 +64,8 @@ def test_mode_comes_from_config_then_model():
         PriorityConfig(pce_from="later")
 
 
-def test_shipped_scene_lazy_is_the_scene_pce_from_the_first_plan():
-    lazy = get_model(ROOT / "models" / "scene_lazy")
+def test_shipped_default_is_the_scene_pce_from_the_first_plan():
+    lazy = get_model(ROOT / "models" / "default")
     scene = get_model(ROOT / "models" / "scene_pce")
     assert lazy_pce.pce_from(SolverConfig(), lazy) == "first_plan"
     assert lazy_pce.pce_from(SolverConfig(), scene) == "start"

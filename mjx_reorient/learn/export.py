@@ -214,7 +214,8 @@ def merge_pce(run_dir: str | Path, base_model: str | Path, out_dir: str | Path) 
     """Write ``out_dir``: the PCE of run ``run_dir`` (its exported or scene PCE) with the RPP of
     the model ``base_model`` (kept as it is, its provenance under ``provenance.rpp_source``).
 
-    For shipping a retrained PCE before the RPP is retrained on top of it.
+    For shipping a retrained PCE before the RPP is retrained on top of it. The base's ``solver``
+    settings of ``model.json`` (``pce_from``) are kept.
     """
     run = Path(run_dir).absolute()
     pce = _scene_pce(run) if _scene_run(run) else _restore_plain(run / "ckpt", MODEL_PCE)
@@ -235,6 +236,11 @@ def merge_pce(run_dir: str | Path, base_model: str | Path, out_dir: str | Path) 
     prov["rpp_source"] = {"model": str(base), "provenance": meta.get("provenance", {})}
     tmp = Path(str(out_dir) + ".tmp")
     write_model(tmp, pce[0], pce[1], rpp or None, rpp_net if rpp else None, provenance=prov)
+    if "solver" in meta:  # the base's solver settings (e.g. pce_from) stay with the folder
+        new = json.loads((tmp / "model.json").read_text())
+        (tmp / "model.json").write_text(
+            json.dumps({"solver": meta["solver"], **new}, indent=1, sort_keys=True)
+        )
     out = Path(out_dir)
     if out.exists():
         import shutil

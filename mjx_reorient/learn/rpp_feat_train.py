@@ -1,6 +1,6 @@
 """Stage II for the fast RPP (:mod:`~mjx_reorient.learn.rpp_feat`): DQN on the PCE's reward tables.
 
-    python -m mjx_reorient.learn.rpp_feat_train --pool out/rpp_pool_feat --pce models/default \\
+    python -m mjx_reorient.learn.rpp_feat_train --pool out/rpp_pool_feat --pce models/paper_mlp \\
         --out out/rpp_feat_model
 
 An episode is one problem and one decision (a candidate pose), so every transition is terminal
@@ -217,7 +217,9 @@ def main(argv=None) -> int:
 
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--pool", default="out/rpp_pool_feat", help="folder of rpp_pool entries")
-    ap.add_argument("--pce", default="models/default", help="model folder whose PCE prices")
+    ap.add_argument(
+        "--pce", default="models/paper_mlp", help="model folder whose (pose-encoded) PCE prices"
+    )
     ap.add_argument("--out", required=True, help="model folder to write")
     ap.add_argument("--steps", type=int, default=FeatTrainConfig.steps)
     ap.add_argument(
