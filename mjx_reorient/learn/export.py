@@ -93,6 +93,7 @@ def write_model(
     rpp: dict | None = None,
     rpp_net: dict | None = None,
     provenance: dict | None = None,
+    solver: dict | None = None,
 ) -> Path:
     """Write ``weights.npz`` and ``model.json`` into ``out_dir``.
 
@@ -103,6 +104,7 @@ def write_model(
         rpp: ``{"params": ...}`` of the RPP, or None for a PCE-only model.
         rpp_net: the RPP's network config (JSON-able), required with ``rpp``.
         provenance: JSON-able training provenance (run, config, labels, evaluation).
+        solver: the solver settings ``model.json`` carries (``{"pce_from": ...}``), or None.
 
     Returns:
         The path of ``model.json``.
@@ -135,6 +137,8 @@ def write_model(
             **(provenance or {}),
         },
     }
+    if solver is not None:
+        meta["solver"] = solver
     tmpj = out / "model.json.tmp"
     tmpj.write_text(json.dumps(meta, indent=1, sort_keys=True))
     os.replace(tmpj, out / "model.json")
@@ -235,12 +239,15 @@ def merge_pce(run_dir: str | Path, base_model: str | Path, out_dir: str | Path) 
             prov[name.removesuffix(".json")] = json.loads(p.read_text())
     prov["rpp_source"] = {"model": str(base), "provenance": meta.get("provenance", {})}
     tmp = Path(str(out_dir) + ".tmp")
-    write_model(tmp, pce[0], pce[1], rpp or None, rpp_net if rpp else None, provenance=prov)
-    if "solver" in meta:  # the base's solver settings (e.g. pce_from) stay with the folder
-        new = json.loads((tmp / "model.json").read_text())
-        (tmp / "model.json").write_text(
-            json.dumps({"solver": meta["solver"], **new}, indent=1, sort_keys=True)
-        )
+    write_model(
+        tmp,
+        pce[0],
+        pce[1],
+        rpp or None,
+        rpp_net if rpp else None,
+        provenance=prov,
+        solver=meta.get("solver"),  # the base's solver settings (pce_from) stay with the folder
+    )
     out = Path(out_dir)
     if out.exists():
         import shutil

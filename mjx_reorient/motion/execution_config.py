@@ -150,15 +150,6 @@ class ExecConfig:
             raise InvalidConfig(
                 f"ExecConfig.timestep must be in (0, 0.01] s, got {self.timestep!r}"
             )
-        if self.max_joint_accel is not None and not (
-            isinstance(self.max_joint_accel, (int, float))
-            and math.isfinite(self.max_joint_accel)
-            and self.max_joint_accel > 0
-        ):
-            raise InvalidConfig(
-                "ExecConfig.max_joint_accel must be a positive number or None, "
-                f"got {self.max_joint_accel!r}"
-            )
         if self.impratio is not None and not self.impratio >= 1:
             raise InvalidConfig(f"ExecConfig.impratio must be >= 1, got {self.impratio!r}")
         if self.grip_friction is not None and not (
@@ -167,14 +158,12 @@ class ExecConfig:
             raise InvalidConfig(
                 f"ExecConfig.grip_friction must be >= 0, got {self.grip_friction!r}"
             )
-        if self.grip_force is not None and not (
-            isinstance(self.grip_force, (int, float))
-            and math.isfinite(self.grip_force)
-            and self.grip_force > 0
-        ):
-            raise InvalidConfig(
-                f"ExecConfig.grip_force must be a positive number or None, got {self.grip_force!r}"
-            )
+        for name in ("max_joint_accel", "grip_force"):
+            v = getattr(self, name)
+            if v is not None and not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
+                raise InvalidConfig(
+                    f"ExecConfig.{name} must be a positive number or None, got {v!r}"
+                )
         if self.follow_control not in ("position", "pd"):
             raise InvalidConfig(
                 f"ExecConfig.follow_control must be 'position' or 'pd', got {self.follow_control!r}"

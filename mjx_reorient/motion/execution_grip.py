@@ -74,7 +74,7 @@ def timed_targets(path: np.ndarray, speed: float, accel: float | None, dt: float
         peak, t_up, t_end = 1.0, ramp, total + ramp
     else:
         peak = math.sqrt(total / ramp)
-        t_up = t_end = peak * ramp
+        t_up = peak * ramp
         t_end = 2.0 * t_up
     n = max(1, int(math.ceil(t_end / dt - 1e-9)))
     t = np.arange(1, n + 1) * (t_end / n)

@@ -237,21 +237,7 @@ class ChainBook:
             self.chains.append((ks, gs))
             self._chain_segs.append(rows)
         new = len(self._seg_carry) - n_rows
-        pred = np.zeros(new)
-        if new and self.model is not None:
-            from mjx_reorient.search.pce_inputs import pce_inputs
-
-            t = time.perf_counter()
-            x = pce_inputs(  # the pose encoding, or the scene features of a scene PCE
-                self,
-                list(self._rows)[n_rows:],
-                np.asarray(self._seg_a[n_rows:]),
-                np.asarray(self._seg_b[n_rows:]),
-                np.asarray(self._seg_carry[n_rows:]),
-            )
-            pred = np.asarray(self.model.pce(x), float).reshape(new)
-            self.pce_time += time.perf_counter() - t
-            self.n_pce_calls += 1
+        pred = self._price(np.arange(n_rows, n_rows + new))
         self.pred = np.concatenate([self.pred, pred])
         self.real = np.concatenate([self.real, np.full(new, np.nan)])
         width = max((len(r) for r in self._chain_segs), default=0)
@@ -266,24 +252,29 @@ class ChainBook:
         book's model from now on (new segments too). Returns the number of rows priced."""
         self.model = model
         rows = np.flatnonzero(np.isnan(self.real))
-        if not len(rows) or model is None:
-            self.pred[rows] = 0.0
-            return len(rows)
+        self.pred[rows] = self._price(rows)
+        return len(rows)
+
+    def _price(self, rows: np.ndarray) -> np.ndarray:
+        """(R,) the book's model's predictions for segment rows ``rows`` in one PCE call (zeros
+        without a model or rows)."""
+        if not len(rows) or self.model is None:
+            return np.zeros(len(rows))
         from mjx_reorient.search.pce_inputs import pce_inputs
 
         t = time.perf_counter()
         keys = list(self._rows)
-        x = pce_inputs(
+        x = pce_inputs(  # the pose encoding, or the scene features of a scene PCE
             self,
             [keys[r] for r in rows],
             np.asarray([self._seg_a[r] for r in rows]),
             np.asarray([self._seg_b[r] for r in rows]),
             np.asarray([self._seg_carry[r] for r in rows]),
         )
-        self.pred[rows] = np.asarray(model.pce(x), float).reshape(len(rows))
+        pred = np.asarray(self.model.pce(x), float).reshape(len(rows))
         self.pce_time += time.perf_counter() - t
         self.n_pce_calls += 1
-        return len(rows)
+        return pred
 
     # ------------------------------------------------------------- estimates
 
