@@ -5,9 +5,10 @@
     .venv/bin/python experiments/novel_problems.py --split test --n 50 \\
         --out experiments/problems/novel_test      # final measurements only
 
-Problem ``i`` of a split has the seed ``base + i`` (``dev``: 10,000 on, ``test``: 90,000 on;
-disjoint for ``--n`` up to 80,000, and apart from every seed the library, ``user_meshes.py`` and
-``sample-problem`` use in the project's experiments). Its mesh is new: family ``FAMILIES[i %
+Problem ``i`` of a split has the seed ``base + i`` (``dev``: 10,000 on, ``dev2``: 50,000 on, a
+second development set, ``test``: 90,000 on; a split holds at most 40,000 problems, so the three
+are disjoint, and apart from every seed the library, ``user_meshes.py`` and ``sample-problem`` use
+in the project's experiments). Its mesh is new: family ``FAMILIES[i %
 len(FAMILIES)]`` of ``mesh_families.py`` with parameters from ``[MESH_SALT, seed]``, every sixth
 non-concave one subdivided to 1k-10k faces. It is written to ``<out>/meshes/`` (OBJ, STL or PLY)
 and named by path in the problem file, as a user would. The scene is the clutter (>= 5 items) and
@@ -47,9 +48,9 @@ sys.path.insert(0, str(HERE))
 
 from mesh_families import CONCAVE, make_mesh  # noqa: E402
 
-SPLITS = {"dev": 10_000, "test": 90_000}
-"""First problem seed of each split; a split holds at most 80,000 problems."""
-MAX_N = 80_000
+SPLITS = {"dev": 10_000, "dev2": 50_000, "test": 90_000}
+"""First problem seed of each split; a split holds at most ``MAX_N`` problems."""
+MAX_N = 40_000
 MESH_SALT = 0x4E4F56  # "NOV": mesh parameters come from [MESH_SALT, seed], never used elsewhere
 FAMILIES = (
     "plate", "bottle", "tall", "bowl", "slab", "twisted", "bar",

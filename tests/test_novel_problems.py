@@ -22,8 +22,9 @@ SETS = ROOT / "experiments" / "problems"
 
 def test_splits_disjoint():
     dev = {nv.problem_seed("dev", i) for i in (0, nv.MAX_N - 1)}
+    dev2 = {nv.problem_seed("dev2", i) for i in (0, nv.MAX_N - 1)}
     test = {nv.problem_seed("test", i) for i in (0, nv.MAX_N - 1)}
-    assert max(dev) < min(test)
+    assert max(dev) < min(dev2) and max(dev2) < min(test)
     with pytest.raises(ValueError):
         nv.problem_seed("dev", nv.MAX_N)
     with pytest.raises(ValueError):
@@ -53,7 +54,7 @@ def test_generate_deterministic_and_graspable(tmp_path, monkeypatch):
 
 def test_committed_sets():
     seeds = {}
-    for split in ("dev", "test"):
+    for split in ("dev", "dev2", "test"):
         index = json.loads((SETS / f"novel_{split}" / "index.json").read_text())
         assert index["split"] == split
         rows = index["problems"]
@@ -65,4 +66,4 @@ def test_committed_sets():
             assert r["clutter"] >= 5
         seeds[split] = {r["seed"] for r in rows}
         assert np.mean([r["reorient"] for r in rows]) > 0.6
-    assert not seeds["dev"] & seeds["test"]
+    assert not seeds["dev"] & seeds["test"] and not seeds["dev2"] & (seeds["dev"] | seeds["test"])
