@@ -126,6 +126,32 @@ def test_scene_pce_learns_both_heads_and_its_solver_output_is_consistent(trained
     )
 
 
+def test_numpy_forward_matches_a_plain_float64_reference_where_inputs_are_clipped(trained):
+    """The fast forward (clip in raw units, standardisation folded into the first layers) is the
+    network as trained: standardise, clip to +-zclip, two plain MLPs, calibrated sigmoid."""
+    _, pce = trained
+    net, w = pce.network, pce.weights
+    x = synthetic(400, 4).x * 3.0  # many inputs beyond 4 standard deviations
+    mu, sd = w["pce/norm/x_mean"].astype(np.float64), w["pce/norm/x_std"].astype(np.float64)
+    z = (x - mu) / sd
+    assert net["zclip"] > 0 and (np.abs(z) > net["zclip"]).any(1).mean() > 0.5
+    h0 = np.clip(z, -net["zclip"], net["zclip"])
+    out = {}
+    for head in ("feas", "cost"):
+        h = h0
+        for i in range(len(net["hidden"]) + 1):
+            h = h @ w[f"pce/{head}/Dense_{i}/kernel"].astype(np.float64)
+            h = h + w[f"pce/{head}/Dense_{i}/bias"]
+            h = np.maximum(h, 0.0) if i < len(net["hidden"]) else h
+        out[head] = h[:, 0]
+    p_ref = 1.0 / (1.0 + np.exp(-np.clip(out["feas"] / net["temperature"], -30, 30)))
+    c_ref = out["cost"] * float(w["pce/norm/c_std"]) + float(w["pce/norm/c_mean"])
+    c_ref = np.clip(c_ref, 0.0, net["fail_cost"] - 1.0)
+    p, c = pce.forward().parts(x)
+    np.testing.assert_allclose(p, p_ref, atol=2e-5)
+    np.testing.assert_allclose(c, c_ref, rtol=1e-4, atol=1e-3)
+
+
 def test_export_and_load_give_the_same_predictions(trained, tmp_path):
     from mjx_reorient.learn.export import unflatten, write_model
     from mjx_reorient.learn.infer import load_model

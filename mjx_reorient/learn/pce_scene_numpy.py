@@ -60,7 +60,8 @@ def _relu(x):
 
 
 class ScenePCEForward:
-    """Both heads in numpy, the input standardisation folded into their first layers."""
+    """Both heads in numpy, the input clip in raw units and the standardisation folded into their
+    first layers (float32, C-contiguous weights)."""
 
     def __init__(self, net: dict, w: dict[str, np.ndarray]):
         if net.get("activation", "relu") != "relu":
@@ -69,14 +70,16 @@ class ScenePCEForward:
         mu = w["pce/norm/x_mean"].astype(np.float64)
         sd = w["pce/norm/x_std"].astype(np.float64)
         self.heads = {}
-        self.mu, self.sd = mu.astype(np.float32), sd.astype(np.float32)
         self.zclip = float(net.get("zclip", 0.0))
+        # clip((x - mu) / sd, -z, z) == (clip(x, mu - z sd, mu + z sd) - mu) / sd for sd > 0: the
+        # clip runs on the raw inputs, the standardisation is folded into the first layers
+        self.lo = (mu - self.zclip * sd).astype(np.float32)
+        self.hi = (mu + self.zclip * sd).astype(np.float32)
         for head in ("feas", "cost"):
             ks = [w[f"pce/{head}/Dense_{i}/kernel"].astype(np.float64) for i in range(n_layers)]
             bs = [w[f"pce/{head}/Dense_{i}/bias"].astype(np.float64) for i in range(n_layers)]
-            if not self.zclip:  # fold the standardisation into the first layer
-                bs[0] = bs[0] - (mu / sd) @ ks[0]
-                ks[0] = ks[0] / sd[:, None]
+            bs[0] = bs[0] - (mu / sd) @ ks[0]
+            ks[0] = ks[0] / sd[:, None]
             if head == "cost":
                 cm, cs = float(w["pce/norm/c_mean"]), float(w["pce/norm/c_std"])
                 ks[-1], bs[-1] = ks[-1] * cs, bs[-1] * cs + cm
@@ -84,8 +87,8 @@ class ScenePCEForward:
                 t = float(net.get("temperature", 1.0))
                 ks[-1], bs[-1] = ks[-1] / t, bs[-1] / t
             self.heads[head] = (
-                [k.astype(np.float32) for k in ks],
-                [b.astype(np.float32) for b in bs],
+                [np.ascontiguousarray(k, np.float32) for k in ks],
+                [np.ascontiguousarray(b, np.float32) for b in bs],
             )
         self.in_dim = int(net["in_dim"])
         self.p_threshold = float(net.get("p_threshold", 0.5))
@@ -109,7 +112,7 @@ class ScenePCEForward:
 
     def _parts(self, h: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         if self.zclip:  # standardised inputs clipped: no extrapolation far outside training
-            h = np.clip((h - self.mu) / self.sd, -self.zclip, self.zclip)
+            h = np.minimum(np.maximum(h, self.lo), self.hi)  # faster than np.clip with arrays
         z = np.clip(self._mlp("feas", h), -30.0, 30.0)
         p = 1.0 / (1.0 + np.exp(-z))
         c = np.clip(self._mlp("cost", h), 0.0, self.fail_cost - 1.0)
