@@ -146,14 +146,14 @@ def coverage_child(names: list[str], seed: int) -> list[dict]:
     from bench_grasps import coverage_poses
 
     from mjx_reorient.motion import grasp_filter, grasps
-    from mjx_reorient.world import objects, placements
+    from mjx_reorient.world import library, placements
     from mjx_reorient.world.problem import Problem, Table
 
     cfg = grasps.GraspConfig()
     rows = []
     for name in names:
-        i = objects.library_names().index(name)
-        obj = objects.load_library_object(name)
+        i = library.library_names().index(name)
+        obj = library.load_library_object(name)
         t0 = time.perf_counter()
         n = len(grasps.object_grasps(obj, cfg))
         t_obj = time.perf_counter() - t0
@@ -329,9 +329,9 @@ def main() -> None:
             )
         result["problems"] = rows
     elif args.coverage:
-        from mjx_reorient.world import objects
+        from mjx_reorient.world import library
 
-        names = args.objects or objects.library_names()
+        names = args.objects or library.library_names()
         rows = {k: [] for k in trees}
         for a in range(0, len(names), args.chunk):  # alternate the trees, a few objects each
             group = names[a : a + args.chunk]

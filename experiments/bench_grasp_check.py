@@ -23,7 +23,9 @@ os.environ.setdefault("MJX_REORIENT_CACHE", "off")
 from mjx_reorient.motion import grasp_sampling as sampling  # noqa: E402
 from mjx_reorient.motion.grasp_config import GraspConfig  # noqa: E402
 from mjx_reorient.motion.hand import HandChecker, hand_geometry  # noqa: E402
-from mjx_reorient.world import objects  # noqa: E402
+from mjx_reorient.world import (
+    library,  # noqa: E402
+)
 
 
 def candidates(obj, cfg):
@@ -81,7 +83,7 @@ def main() -> None:
     cfg = GraspConfig()
     dist = []
     for name in sys.argv[1:]:
-        obj = objects.load_library_object(name)
+        obj = library.load_library_object(name)
         tcp, opening, free = candidates(obj, cfg)
         checker = HandChecker(obj, None, cfg.hand_margin, cfg.object_margin)
         rows = np.random.default_rng(0).choice(len(tcp), min(2000, len(tcp)), replace=False)

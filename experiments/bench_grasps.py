@@ -41,7 +41,7 @@ from scipy.spatial.transform import Rotation
 
 from mjx_reorient.errors import InvalidProblem
 from mjx_reorient.motion import grasp_filter, grasps
-from mjx_reorient.world import objects, placements
+from mjx_reorient.world import library, placements
 from mjx_reorient.world.problem import Problem, Table, sample_problem, validate_problem
 
 LIP = 0.01
@@ -178,10 +178,10 @@ def main() -> None:
     args = ap.parse_args()
     cfg = grasps.GraspConfig(balance_rays=not args.no_balance_rays)
     legacy_cfg = grasps.GraspConfig.legacy()
-    names = args.objects or objects.library_names()
+    names = args.objects or library.library_names()
     rows, gen = [], []
     for i, name in enumerate(names):
-        obj = objects.load_library_object(name)
+        obj = library.load_library_object(name)
         t0 = time.perf_counter()
         n_new = len(grasps.object_grasps(obj, cfg))
         t_new = time.perf_counter() - t0

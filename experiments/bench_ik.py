@@ -23,7 +23,7 @@ import time
 import numpy as np
 
 from mjx_reorient.motion import grasps, ik
-from mjx_reorient.world import objects, robot
+from mjx_reorient.world import library, robot
 from mjx_reorient.world.problem import sample_problem
 
 
@@ -104,11 +104,11 @@ def main() -> None:
         print(f"{name:30s} {n:5d} {ok:8.1%} {tried:7.2f} {rate:9.0f} {pos * 1e3:9.3f} mm")
 
     # Grasp planning per object (cold cache: a fresh config per run defeats the cache).
-    names = objects.library_names()
+    names = library.library_names()
     times, counts = [], []
     cfg = grasps.GraspConfig(seed=args.seed + 1000)
     for name in names:
-        obj = objects.load_library_object(name)
+        obj = library.load_library_object(name)
         t0 = time.perf_counter()
         gs = grasps.AntipodalGraspPlanner(cfg).object_grasps(obj)
         times.append(time.perf_counter() - t0)

@@ -19,7 +19,7 @@ from mjx_reorient.batch import queries, segment_labels
 from mjx_reorient.batch.planner_config import BatchedPlannerConfig
 from mjx_reorient.motion import costs
 from mjx_reorient.motion.sequence import SequenceConfig, Sequencer
-from mjx_reorient.world.objects import library_split
+from mjx_reorient.world.library import library_split
 
 
 def main() -> None:

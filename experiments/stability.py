@@ -9,7 +9,7 @@ import argparse
 
 import numpy as np
 
-from mjx_reorient.world.objects import library_names
+from mjx_reorient.world.library import library_names
 from mjx_reorient.world.placements import measure_stability
 
 

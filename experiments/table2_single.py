@@ -4,7 +4,7 @@
         --out experiments/results/2026-12-15/table2
 
 Protocol (the paper's, Sec. V-B): one test case for each of the 10 library objects held out of
-training (``world.objects.HELDOUT_OBJECTS``), each in a scene with ``--clutter`` (>= 5) clutter
+training (``world.library.HELDOUT_OBJECTS``), each in a scene with ``--clutter`` (>= 5) clutter
 items, drawn by ``motion.problems.sample_graspable_problem(seed, object_name=...)`` (a usable grasp
 at the start and the goal). Where possible the case needs a reorientation: up to
 ``--screen-tries`` sub-seeds are drawn per object and the first whose direct pick-and-place fails
@@ -84,7 +84,7 @@ def library_cases(out: Path, n: int, seed: int, clutter: int, tries: int, budget
     from mjx_reorient.cli.view import _direct_fails
     from mjx_reorient.errors import InvalidProblem
     from mjx_reorient.motion.problems import GraspableConfig, sample_graspable_problem
-    from mjx_reorient.world.objects import HELDOUT_OBJECTS
+    from mjx_reorient.world.library import HELDOUT_OBJECTS
     from mjx_reorient.world.problem import SampleConfig, save_problem
 
     cfg = GraspableConfig(sample=SampleConfig(n_clutter=clutter))

@@ -12,7 +12,7 @@ import pytest
 
 from mjx_reorient import diskcache
 from mjx_reorient.motion import grasps
-from mjx_reorient.world import objects
+from mjx_reorient.world import library
 
 FIELDS = ("a", "b")
 
@@ -110,7 +110,7 @@ def test_two_processes_filling_one_entry(tmp_path, monkeypatch, capsys):
 def test_grasp_entry_heals(tmp_path, monkeypatch, capsys):
     """A truncated or altered grasp entry is recomputed (one warning) and rewritten whole."""
     monkeypatch.setenv(diskcache.ENV, str(tmp_path))
-    obj = objects.load_library_object("box_02")
+    obj = library.load_library_object("box_02")
     cfg = grasps.GraspConfig(seed=11)
     grasps._OBJECT_CACHE.clear()
     first = grasps.AntipodalGraspPlanner(cfg).object_grasps(obj)
@@ -144,9 +144,9 @@ def test_grasp_entry_heals(tmp_path, monkeypatch, capsys):
 _GRASP_WRITER = textwrap.dedent(
     """
     from mjx_reorient.motion import grasps
-    from mjx_reorient.world import objects
+    from mjx_reorient.world import library
     g = grasps.AntipodalGraspPlanner(grasps.GraspConfig(seed=13)).object_grasps(
-        objects.load_library_object("mug_01"))
+        library.load_library_object("mug_01"))
     print(len(g))
     """
 )
@@ -165,7 +165,7 @@ def test_two_processes_computing_one_object(tmp_path, monkeypatch, capsys):
     assert not list((tmp_path / "grasps").glob("*.tmp"))
     grasps._OBJECT_CACHE.clear()
     here = grasps.AntipodalGraspPlanner(grasps.GraspConfig(seed=13)).object_grasps(
-        objects.load_library_object("mug_01")
+        library.load_library_object("mug_01")
     )
     assert {int(o) for o in outs} == {len(here)}
     assert capsys.readouterr().err == ""

@@ -13,7 +13,7 @@ from mjx_reorient.motion import grasp_sampling as sampling
 from mjx_reorient.motion import grasps
 from mjx_reorient.motion.grasp_config import GraspConfig
 from mjx_reorient.motion.hand import HandChecker, hand_boxes, hand_geometry
-from mjx_reorient.world import objects
+from mjx_reorient.world import library
 
 
 def _pairs(obj, cfg, monkeypatch):
@@ -35,7 +35,7 @@ def test_boxes_check_never_passes_a_hand_mujoco_finds_touching(name, monkeypatch
     """Every candidate (pair x approach x depth): where MuJoCo's pose-by-pose check finds the
     hand touching the object, the numpy check does too; it keeps at least 80% of MuJoCo's
     free candidates (the rest: boxes that only an edge-edge axis would separate)."""
-    obj = objects.load_library_object(name)
+    obj = library.load_library_object(name)
     cfg = GraspConfig()
     p = _pairs(obj, cfg, monkeypatch)
     mid, d, a_n, shifts, width = p["mid"], p["d"], p["n"], p["shifts"], p["width"]
@@ -131,7 +131,7 @@ def test_pair_suppression_matches_the_greedy_loop():
 
 def test_mujoco_check_still_available():
     """object_check='mujoco' (the check before issue 16) keeps a superset of 'boxes'."""
-    obj = objects.load_library_object("box_01")
+    obj = library.load_library_object("box_01")
     grasps._OBJECT_CACHE.clear()
     ours = grasps.AntipodalGraspPlanner(GraspConfig()).object_grasps(obj)
     mj = grasps.AntipodalGraspPlanner(GraspConfig(object_check="mujoco")).object_grasps(obj)

@@ -13,7 +13,7 @@ from mjx_reorient.motion import grasp_hold, grasps
 from mjx_reorient.motion.grasp_config import GraspConfig
 from mjx_reorient.motion.grasp_table import GraspTable
 from mjx_reorient.motion.sequence import Sequencer
-from mjx_reorient.world import objects
+from mjx_reorient.world import library, objects
 from mjx_reorient.world.problem import load_problem
 
 DOWN = np.array([[0.0, 0.0, -1.0]])  # gravity in the object frame of an unrotated object
@@ -84,8 +84,8 @@ def test_the_hold_is_finite_and_in_range_for_library_objects():
     cfg = ON
     gravity = grasp_hold.carry_gravity([[1, 0, 0, 0], [0, 1, 0, 0], [0.7071, 0, 0.7071, 0]])
     assert np.allclose(np.linalg.norm(gravity, axis=1), 1.0)
-    for name in objects.library_names()[::15]:
-        obj = objects.load_library_object(name)
+    for name in library.library_names()[::15]:
+        obj = library.load_library_object(name)
         g = grasps.object_grasps(obj, cfg)
         assert g.hold is not None and g.hold.shape == (len(g),), name
         assert np.all(np.isfinite(g.hold)) and np.all((g.hold > 0) & (g.hold <= 1)), name

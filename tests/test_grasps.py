@@ -14,7 +14,7 @@ from mjx_reorient.errors import InvalidConfig, InvalidPose
 from mjx_reorient.geometry import invert, matrix_to_pose, pose_to_matrix
 from mjx_reorient.motion import grasp_filter, grasp_set, grasps
 from mjx_reorient.motion import hand as handlib
-from mjx_reorient.world import objects, placements, robot
+from mjx_reorient.world import library, objects, placements, robot
 from mjx_reorient.world.problem import Clutter, Problem, Table
 
 CFG = grasps.GraspConfig()
@@ -41,7 +41,7 @@ def _face_normals_at(obj, points):
 
 @pytest.mark.parametrize("name", ["box_04", "cylinder_00"])
 def test_object_grasps_are_antipodal(name):
-    obj = objects.load_library_object(name)
+    obj = library.load_library_object(name)
     gs = grasps.AntipodalGraspPlanner().object_grasps(obj)
     assert len(gs) > 20
     g = len(gs)
@@ -77,7 +77,7 @@ def test_object_grasps_are_antipodal(name):
 def test_fingers_cover_the_contacts():
     """Each contact lies on a pad's inner face, inside its footprint (independent of the planner)."""
     hand = handlib.hand_geometry()
-    obj = objects.load_library_object("mug_00")
+    obj = library.load_library_object("mug_00")
     gs = grasps.AntipodalGraspPlanner().object_grasps(obj)
     assert len(gs) > 0
     local = np.einsum("nji,nkj->nki", gs.tcp[:, :3, :3], gs.contacts - gs.tcp[:, None, :3, 3])
@@ -157,7 +157,7 @@ def _assert_hand_free(problem: Problem, obj, pose, posed) -> None:
 
 
 def test_posed_grasps_never_touch_table_or_object():
-    obj = objects.load_library_object("box_04")
+    obj = library.load_library_object("box_04")
     pose = _resting_pose(obj)
     problem = _problem(obj, pose)
     gs = grasps.AntipodalGraspPlanner().object_grasps(obj)
@@ -169,7 +169,7 @@ def test_posed_grasps_never_touch_table_or_object():
 
 
 def test_posed_grasps_avoid_clutter():
-    obj = objects.load_library_object("box_05")  # a 4.3 cm cube
+    obj = library.load_library_object("box_05")  # a 4.3 cm cube
     pose = _resting_pose(obj, yaw=0.0)
     wall = Clutter(
         pose=np.array([pose[0] + 0.045, pose[1], 0.06, 1, 0, 0, 0]), half_size=(0.01, 0.08, 0.06)
@@ -190,7 +190,7 @@ def test_posed_grasps_avoid_clutter():
 
 
 def test_flat_box_has_grasps_from_above():
-    obj = objects.load_library_object("box_04")  # 0.142 x 0.065 x 0.022 m
+    obj = library.load_library_object("box_04")  # 0.142 x 0.065 x 0.022 m
     sp = placements.stable_placements(obj)
     flat = int(np.argmax(np.abs(sp.rotations[:, 2, 2])))  # object z (thinnest) vertical
     pose = _resting_pose(obj, k=flat)
@@ -203,7 +203,7 @@ def test_flat_box_has_grasps_from_above():
 
 def test_transfer_is_consistent():
     rng = np.random.default_rng(4)
-    obj = objects.load_library_object("cylinder_00")
+    obj = library.load_library_object("cylinder_00")
     gs = grasps.object_grasps(obj)
     for _ in range(5):
         qa, qb = rng.normal(size=4), rng.normal(size=4)
@@ -218,7 +218,7 @@ def test_transfer_is_consistent():
 
 
 def test_deterministic_and_cached():
-    obj = objects.load_library_object("lshape_00")
+    obj = library.load_library_object("lshape_00")
     cfg = grasps.GraspConfig(seed=3, n_surface_samples=300)
     a = grasps.AntipodalGraspPlanner(cfg)._compute(obj)
     b = grasps.AntipodalGraspPlanner(cfg)._compute(obj)
@@ -234,7 +234,7 @@ def test_deterministic_and_cached():
 
 
 def test_nms_keeps_grasps_apart():
-    obj = objects.load_library_object("box_05")
+    obj = library.load_library_object("box_05")
     gs = grasps.object_grasps(obj, grasps.GraspConfig.legacy())
     pos, rot = gs.tcp[:, :3, 3], gs.tcp[:, :3, :3]
     dist = np.linalg.norm(pos[:, None] - pos[None], axis=2)
@@ -263,7 +263,7 @@ def test_interface_and_bad_input():
         grasps.GraspConfig(sampler="graspnet")
     with pytest.raises(InvalidConfig):
         grasps.AntipodalGraspPlanner().object_grasps("box_04")
-    obj = objects.load_library_object("box_05")
+    obj = library.load_library_object("box_05")
     problem = _problem(obj, _resting_pose(obj))
     with pytest.raises(InvalidPose):
         grasps.posed_grasps(problem, obj, [0, 0, 0, 2, 0, 0, 0], grasps.object_grasps(obj))
@@ -299,10 +299,10 @@ def hard_shapes(tmp_path_factory):
     a bottle and a cone on their sides, a mug (upright and on its side)."""
     return [
         (_slab(tmp_path_factory), "flat"),
-        (objects.load_library_object("bottle_02"), "axis_horizontal"),
-        (objects.load_library_object("cone_00"), "axis_horizontal"),
-        (objects.load_library_object("mug_00"), "likely"),
-        (objects.load_library_object("mug_00"), "axis_horizontal"),
+        (library.load_library_object("bottle_02"), "axis_horizontal"),
+        (library.load_library_object("cone_00"), "axis_horizontal"),
+        (library.load_library_object("mug_00"), "likely"),
+        (library.load_library_object("mug_00"), "axis_horizontal"),
     ]
 
 
@@ -349,7 +349,7 @@ def test_slab_gets_shallow_grasps_from_above(hard_shapes):
 
 def test_free_mask_matches_the_hand_checker():
     """The numpy table test and clutter boxes give exactly the MuJoCo answer on every grasp."""
-    obj = objects.load_library_object("box_05")
+    obj = library.load_library_object("box_05")
     pose = _resting_pose(obj, yaw=0.0)
     wall = Clutter(
         pose=np.array([pose[0] + 0.05, pose[1], 0.06, 1, 0, 0, 0]), half_size=(0.01, 0.08, 0.06)
@@ -375,7 +375,7 @@ def test_free_mask_matches_the_hand_checker():
 
 
 def test_pose_grasps_same_seed_same_grasps():
-    obj = objects.load_library_object("cylinder_00")
+    obj = library.load_library_object("cylinder_00")
     pose = _resting_pose(obj, k=_placement(obj, "axis_horizontal"))
     cfg = grasps.GraspConfig(seed=7, n_surface_samples=300)
 
@@ -407,7 +407,7 @@ class _OneGrasp(grasps.GraspPlanner):
 
 
 def test_a_planner_plugs_into_pose_grasps():
-    obj = objects.load_library_object("box_05")
+    obj = library.load_library_object("box_05")
     pose = _resting_pose(obj, yaw=0.0)
     down = np.eye(4)
     down[:3, :3] = np.diag([1.0, -1.0, -1.0])  # approach straight down, closing along world y
@@ -454,7 +454,7 @@ def test_graspable_sampler_resamples_until_both_poses_have_a_grasp():
 def test_balanced_rays_find_grasps_across_a_triangular_section():
     """Faces 120 deg apart: random directions in the cone rarely give a line 30 deg off both
     normals; the bisector ray does, and its grasps stay antipodal."""
-    obj = objects.load_library_object("prism_03")  # a triangular prism
+    obj = library.load_library_object("prism_03")  # a triangular prism
     plain = grasps.GraspConfig(n_surface_samples=400, balance_rays=False)
     balanced = dataclasses.replace(plain, balance_rays=True)
     a = grasps.AntipodalGraspPlanner(plain)._compute(obj)
@@ -473,7 +473,7 @@ def test_balanced_rays_find_grasps_across_a_triangular_section():
 def test_object_grasps_disk_cache(tmp_path, monkeypatch):
     """A new process reads an object's grasps from disk; a corrupt entry is searched again."""
     monkeypatch.setenv("MJX_REORIENT_CACHE", str(tmp_path))
-    obj = objects.load_library_object("box_02")
+    obj = library.load_library_object("box_02")
     cfg = grasps.GraspConfig(seed=7)
     grasps._OBJECT_CACHE.clear()
     first = grasps.AntipodalGraspPlanner(cfg).object_grasps(obj)

@@ -11,14 +11,8 @@ import trimesh
 
 from mjx_reorient.errors import InvalidConfig, InvalidMesh
 from mjx_reorient.world.decomposition import DecompositionConfig, concavity, decompose
-from mjx_reorient.world.objects import (
-    MAX_HULL_VERTICES,
-    add_object_to_spec,
-    build_library_object,
-    library_names,
-    load_library_object,
-    load_mesh_object,
-)
+from mjx_reorient.world.library import build_library_object, library_names, load_library_object
+from mjx_reorient.world.objects import MAX_HULL_VERTICES, add_object_to_spec, load_mesh_object
 
 IDENTITY = [0.0, 0.0, 0.2, 1.0, 0.0, 0.0, 0.0]
 

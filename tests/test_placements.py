@@ -7,7 +7,7 @@ import pytest
 
 from mjx_reorient.errors import InvalidPose
 from mjx_reorient.geometry import pose_to_matrix, rotation_angle
-from mjx_reorient.world.objects import library_names, load_library_object
+from mjx_reorient.world.library import library_names, load_library_object
 from mjx_reorient.world.placements import (
     candidate_poses,
     candidate_set,
@@ -113,7 +113,7 @@ def test_static_stability():
 
 def test_candidates_stay_put_in_simulation_sample():
     """Every non-goal candidate of every 6th library object, released 1 deg off, settles."""
-    from mjx_reorient.world.objects import library_names
+    from mjx_reorient.world.library import library_names
 
     result = measure_stability(library_names()[::6], duration=1.0)
     assert result["total"] > 14 * 6

@@ -61,7 +61,7 @@ TIMING_KEYS = ("ik_s", "plan_s", "compile_s", "verify_s", "fallback_s", "pieces_
 
 def object_names(objects: str) -> list[str]:
     """Library object names of :attr:`LabelConfig.objects` (a split or comma-separated names)."""
-    from mjx_reorient.world.objects import library_split
+    from mjx_reorient.world.library import library_split
 
     if objects in ("train", "test", "all"):
         return library_split(objects)
@@ -113,7 +113,7 @@ class LabelConfig:
     :mod:`mjx_reorient.batch.segment_labels`); ``"random"``: the paper's random tcp pose pairs
     with an empty hand and no straight pieces."""
     objects: str = "train"
-    """Solver mode: library objects of the scenes, a split of ``objects.library_split``
+    """Solver mode: library objects of the scenes, a split of ``library.library_split``
     (``"train"``, ``"test"`` = the held-out objects, ``"all"``) or comma-separated names."""
     encoding: str = "euler"
     """Input encoding, one of :data:`ENCODINGS` (``"euler"``: the paper's pose pair + carrying +

@@ -32,8 +32,7 @@ from mjx_reorient.motion import grasps as grasplib
 from mjx_reorient.motion.collision import DEFAULT_PADDING
 from mjx_reorient.motion.costs import FAIL_COST
 from mjx_reorient.motion.ik import tcp_pose
-from mjx_reorient.world import objects as objlib
-from mjx_reorient.world import robot
+from mjx_reorient.world import library, robot
 from mjx_reorient.world.placements import candidate_poses
 from mjx_reorient.world.problem import Problem, sample_problem
 from mjx_reorient.world.scene import Scene
@@ -54,7 +53,7 @@ __all__ = [
 
 def pool_object(seed: int, split: str = "train") -> str:
     """The library object of episode seed ``seed`` (drawn from ``split``)."""
-    names = objlib.library_split(split)
+    names = library.library_split(split)
     return names[int(np.random.default_rng([int(seed), 7]).integers(len(names)))]
 
 

@@ -1,10 +1,8 @@
-"""Objects to reorient: a procedural household library and user meshes, and their MuJoCo bodies.
+"""Objects to reorient: the object model, user meshes, and their MuJoCo bodies.
 
 An :class:`ObjectModel` holds the true surface (``mesh``) and convex collision pieces (``hulls``,
 each with at most :data:`MAX_HULL_VERTICES` vertices so MJX can collide them) in the object's own
-frame, in metres. Library objects are generated from fixed parameters and seeds (no files) as
-unions of convex pieces; their frame has its origin at the centre of mass and axes aligned with the
-shape. User meshes (:func:`load_mesh_object`) keep their own frame (a pose in a problem file is the
+frame, in metres. The procedural library lives in :mod:`mjx_reorient.world.library`. User meshes (:func:`load_mesh_object`) keep their own frame (a pose in a problem file is the
 pose of the mesh's frame after scaling); their collision pieces come from a convex decomposition
 (:mod:`mjx_reorient.world.decomposition`, cached on disk), so cavities, rims and
 handles stay free space. Every piece lies inside the convex hull of the true surface, so the lowest
@@ -13,7 +11,6 @@ point of the object in any orientation is a vertex of the true surface (``suppor
 
 from __future__ import annotations
 
-import functools
 import os
 from dataclasses import dataclass, field
 
@@ -30,9 +27,6 @@ from mjx_reorient.world.decomposition import DecompositionConfig, decompose, ins
 __all__ = [
     "MAX_HULL_VERTICES",
     "ObjectModel",
-    "library_names",
-    "load_library_object",
-    "build_library_object",
     "load_mesh_object",
     "max_mesh_bytes",
     "reduce_hull",
@@ -102,7 +96,7 @@ class ObjectModel:
 # Convex pieces
 
 
-def _convex(points: np.ndarray) -> trimesh.Trimesh:
+def convex_piece(points: np.ndarray) -> trimesh.Trimesh:
     """Convex hull of points as a watertight, outward-oriented mesh."""
     hull = trimesh.convex.convex_hull(np.asarray(points, dtype=float))
     return trimesh.Trimesh(vertices=hull.vertices, faces=hull.faces, process=True)
@@ -131,13 +125,13 @@ def reduce_hull(points: np.ndarray, max_vertices: int = MAX_HULL_VERTICES) -> tr
         points: shape (N, 3), [m].
         max_vertices: vertex budget of the result.
     """
-    hull = _convex(points)
+    hull = convex_piece(points)
     if len(hull.vertices) <= max_vertices:
         return hull
     verts = np.asarray(hull.vertices)
     k = max_vertices
     while True:
-        piece = _convex(verts[_farthest_points(verts, k)])
+        piece = convex_piece(verts[_farthest_points(verts, k)])
         if len(piece.vertices) <= max_vertices:
             break
         k -= 4
@@ -146,10 +140,10 @@ def reduce_hull(points: np.ndarray, max_vertices: int = MAX_HULL_VERTICES) -> tr
     offsets = np.einsum("ij,ij->i", normals, piece.triangles_center) - normals @ centre
     reach = (verts - centre) @ normals.T / np.maximum(offsets, 1e-12)
     scale = max(1.0, float(reach.max()))
-    return _convex((np.asarray(piece.vertices) - centre) * scale + centre)
+    return convex_piece((np.asarray(piece.vertices) - centre) * scale + centre)
 
 
-def _mass_properties(pieces, density: float):
+def mass_properties(pieces, density: float):
     """Volume [m^3], centre of mass (3,) and inertia about it (3, 3) of disjoint convex pieces."""
     vols = np.array([p.volume for p in pieces])
     coms = np.array([p.center_mass for p in pieces])
@@ -165,13 +159,13 @@ def _mass_properties(pieces, density: float):
     return volume, com, inertia
 
 
-def _finish(
+def finish_object(
     name, category, mesh, hulls, com, inertia_per_density, volume, support=None
 ) -> ObjectModel:
     mass = float(np.clip(DENSITY * volume, *MASS_RANGE))
     inertia = inertia_per_density * (mass / volume)
     if support is None:
-        support = np.asarray(_convex(np.asarray(mesh.vertices)).vertices)
+        support = np.asarray(convex_piece(np.asarray(mesh.vertices)).vertices)
     for h in hulls:
         h.vertices.flags.writeable = False
     return ObjectModel(
@@ -184,238 +178,6 @@ def _finish(
         category=category,
         support=support,
     )
-
-
-# ---------------------------------------------------------------------------------------------
-# Procedural primitives (point sets whose convex hull is the piece)
-
-
-def _box_pts(sx, sy, sz, centre=(0.0, 0.0, 0.0)):
-    corners = np.array([[x, y, z] for x in (-1, 1) for y in (-1, 1) for z in (-1, 1)], float)
-    return corners * np.array([sx, sy, sz]) / 2.0 + np.asarray(centre)
-
-
-def _ring(r, z, sections, phase=0.0):
-    a = 2.0 * np.pi * np.arange(sections) / sections + phase
-    return np.stack([r * np.cos(a), r * np.sin(a), np.full(sections, z)], axis=1)
-
-
-def _frustum_pts(r0, r1, z0, z1, sections):
-    """Truncated cone (cylinder if r0 == r1, cone if r1 == 0) along z from z0 to z1."""
-    top = _ring(r1, z1, sections) if r1 > 0 else np.array([[0.0, 0.0, z1]])
-    return np.concatenate([_ring(r0, z0, sections), top])
-
-
-def _capsule_pts(r, length, sections=12):
-    """A pill along z: cylinder of ``length`` with hemispherical ends, <= 50 points."""
-    pts = [np.array([[0.0, 0.0, length / 2 + r], [0.0, 0.0, -length / 2 - r]])]
-    for lat in (np.pi / 4,):  # one ring per hemisphere, plus the two equator rings below
-        rr, dz = r * np.cos(lat), r * np.sin(lat)
-        pts += [_ring(rr, length / 2 + dz, sections), _ring(rr, -length / 2 - dz, sections)]
-    pts += [_ring(r, length / 2, sections), _ring(r, -length / 2, sections)]
-    return np.concatenate(pts)
-
-
-def _blob_pts(rng, radii, n=40):
-    """Random points on a bumpy ellipsoid."""
-    d = rng.normal(size=(n, 3))
-    d /= np.linalg.norm(d, axis=1, keepdims=True)
-    bump = 1.0 + 0.15 * rng.uniform(-1.0, 1.0, size=(n, 1))
-    return d * bump * np.asarray(radii)
-
-
-def _u(rng, lo, hi):
-    return float(rng.uniform(lo, hi))
-
-
-def _gen_box(rng, i):
-    kind = i % 4
-    if kind == 0:  # flat: books, boxes of tea
-        dims = (_u(rng, 0.08, 0.2), _u(rng, 0.05, 0.14), _u(rng, 0.015, 0.04))
-    elif kind == 1:  # cube-ish
-        a = _u(rng, 0.035, 0.065)
-        dims = (a * _u(rng, 0.9, 1.15), a * _u(rng, 0.9, 1.15), a * _u(rng, 0.85, 1.1))
-    elif kind == 2:  # long bars
-        dims = (_u(rng, 0.12, 0.24), _u(rng, 0.025, 0.05), _u(rng, 0.025, 0.05))
-    else:  # upright cartons
-        dims = (_u(rng, 0.04, 0.07), _u(rng, 0.05, 0.1), _u(rng, 0.1, 0.2))
-    return [_box_pts(*dims)]
-
-
-def _gen_cylinder(rng, i):
-    sections = 20
-    if i % 3 == 2:  # discs / tins
-        r, h = _u(rng, 0.04, 0.06), _u(rng, 0.02, 0.04)
-    else:  # cans, jars, rods
-        r, h = _u(rng, 0.015, 0.035), _u(rng, 0.04, 0.2)
-    return [_frustum_pts(r, r, -h / 2, h / 2, sections)]
-
-
-def _gen_bottle(rng, i):
-    r, h = _u(rng, 0.02, 0.034), _u(rng, 0.08, 0.15)
-    rn, hs, hn = _u(rng, 0.009, 0.014), _u(rng, 0.015, 0.03), _u(rng, 0.015, 0.04)
-    s = 16
-    return [
-        _frustum_pts(r, r, 0.0, h, s),
-        _frustum_pts(r, rn, h, h + hs, s),
-        _frustum_pts(rn, rn, h + hs, h + hs + hn, s),
-    ]
-
-
-def _gen_mug(rng, i):
-    r, h = _u(rng, 0.028, 0.035), _u(rng, 0.06, 0.1)
-    s = 20
-    body = _frustum_pts(r, r, 0.0, h, s)
-    reach, bar, th = _u(rng, 0.02, 0.03), _u(rng, 0.006, 0.01), _u(rng, 0.008, 0.012)
-    x0 = r * np.cos(np.pi / s)  # inner face of the handle sits on the polygon's flat side
-    lo, hi = _u(rng, 0.12, 0.2) * h, _u(rng, 0.8, 0.88) * h
-    arm_len = reach
-    top = _box_pts(arm_len, th, bar, (x0 + arm_len / 2, 0.0, hi - bar / 2))
-    bottom = _box_pts(arm_len, th, bar, (x0 + arm_len / 2, 0.0, lo + bar / 2))
-    upright = _box_pts(bar, th, hi - lo - 2 * bar, (x0 + arm_len + bar / 2, 0.0, (lo + hi) / 2))
-    return [body, top, bottom, upright]
-
-
-def _gen_cone(rng, i):
-    r0, h = _u(rng, 0.022, 0.034), _u(rng, 0.05, 0.14)
-    r1 = 0.0 if i % 2 == 0 else r0 * _u(rng, 0.35, 0.7)  # cones and truncated cones (cups)
-    if i % 4 == 3:
-        r0, r1 = r1, r0  # upside-down truncated cone (a cup)
-    return [_frustum_pts(r0, r1, 0.0, h, 20)]
-
-
-def _gen_lshape(rng, i):
-    L, t, w = _u(rng, 0.08, 0.16), _u(rng, 0.02, 0.035), _u(rng, 0.025, 0.06)
-    H = _u(rng, 0.05, 0.12)
-    base = _box_pts(L, w, t, (L / 2, 0.0, t / 2))
-    leg = _box_pts(t, w, H - t, (t / 2, 0.0, t + (H - t) / 2))
-    return [base, leg]
-
-
-def _gen_tshape(rng, i):
-    L, t, w = _u(rng, 0.08, 0.16), _u(rng, 0.02, 0.035), _u(rng, 0.025, 0.05)
-    H = _u(rng, 0.05, 0.12)
-    bar = _box_pts(L, w, t, (0.0, 0.0, H - t / 2))
-    stem = _box_pts(t, w, H - t, (0.0, 0.0, (H - t) / 2))
-    return [bar, stem]
-
-
-def _gen_wedge(rng, i):
-    a, b, w = _u(rng, 0.06, 0.15), _u(rng, 0.02, 0.06), _u(rng, 0.03, 0.07)
-    tri = np.array([[0.0, 0.0], [a, 0.0], [0.0 if i % 2 == 0 else a * 0.5, b]])
-    pts = [[x, y, z] for x, z in tri for y in (-w / 2, w / 2)]
-    return [np.array(pts)]
-
-
-def _gen_prism(rng, i):
-    sides = (3, 5, 6)[i % 3]
-    r, h = _u(rng, 0.015, 0.035), _u(rng, 0.05, 0.2)
-    return [_frustum_pts(r, r, -h / 2, h / 2, sides)]
-
-
-def _gen_pyramid(rng, i):
-    r, h = _u(rng, 0.025, 0.034), _u(rng, 0.04, 0.1)
-    sides = 4 if i % 2 == 0 else 3
-    return [_frustum_pts(r, 0.0, 0.0, h, sides)]
-
-
-def _gen_blob(rng, i):
-    radii = (_u(rng, 0.02, 0.07), _u(rng, 0.02, 0.05), _u(rng, 0.018, 0.034))
-    return [_blob_pts(rng, radii)]
-
-
-def _gen_pill(rng, i):
-    r, length = _u(rng, 0.01, 0.03), _u(rng, 0.02, 0.12)
-    return [_capsule_pts(r, length)]
-
-
-# category -> (generator, count); the count sets how many names of that family exist.
-_FAMILIES = {
-    "box": (_gen_box, 20),
-    "cylinder": (_gen_cylinder, 12),
-    "bottle": (_gen_bottle, 10),
-    "mug": (_gen_mug, 8),
-    "cone": (_gen_cone, 8),
-    "lshape": (_gen_lshape, 8),
-    "tshape": (_gen_tshape, 6),
-    "wedge": (_gen_wedge, 8),
-    "prism": (_gen_prism, 6),
-    "pyramid": (_gen_pyramid, 4),
-    "blob": (_gen_blob, 10),
-    "pill": (_gen_pill, 6),
-}
-
-
-@functools.lru_cache(maxsize=1)
-def library_names() -> list[str]:
-    """Names of the library objects, sorted (``box_00`` ... ``wedge_07``)."""
-    return sorted(f"{cat}_{i:02d}" for cat, (_, n) in _FAMILIES.items() for i in range(n))
-
-
-HELDOUT_OBJECTS: tuple[str, ...] = (
-    "blob_09",
-    "bottle_09",
-    "box_19",
-    "cone_07",
-    "cylinder_11",
-    "lshape_07",
-    "mug_07",
-    "pill_05",
-    "prism_05",
-    "tshape_05",
-)
-"""Library objects never used in training (one per family, the last of each): the test objects
-of the paper's Table II and of every "unseen objects" figure."""
-
-
-def library_split(split: str = "all") -> list[str]:
-    """Library names of ``split``: ``"all"``, ``"train"`` (all but :data:`HELDOUT_OBJECTS`) or
-    ``"test"`` (:data:`HELDOUT_OBJECTS`)."""
-    if split == "all":
-        return library_names()
-    if split == "train":
-        return [n for n in library_names() if n not in HELDOUT_OBJECTS]
-    if split == "test":
-        return list(HELDOUT_OBJECTS)
-    raise InvalidMesh(f"unknown library split {split!r}; valid: 'all', 'train', 'test'")
-
-
-def _parse_name(name: str) -> tuple[str, int]:
-    cat, _, idx = str(name).rpartition("_")
-    if cat in _FAMILIES and idx.isdigit() and int(idx) < _FAMILIES[cat][1] and len(idx) == 2:
-        return cat, int(idx)
-    ranges = ", ".join(f"{c}_00..{c}_{n - 1:02d}" for c, (_, n) in _FAMILIES.items())
-    raise InvalidMesh(f"unknown library object {name!r}; valid names: {ranges}")
-
-
-def build_library_object(name: str) -> ObjectModel:
-    """Build a library object from its fixed parameters (uncached; see :func:`load_library_object`).
-
-    Raises:
-        InvalidMesh: if ``name`` is not a library name.
-    """
-    cat, idx = _parse_name(name)
-    gen, _ = _FAMILIES[cat]
-    # One generator per object, seeded from its family and index: stable across runs and
-    # independent of which other objects were built.
-    seed = [sorted(_FAMILIES).index(cat), idx, 20261212]
-    rng = np.random.default_rng(seed)
-    pieces = [_convex(p) for p in gen(rng, idx)]
-    volume, com, inertia = _mass_properties(pieces, 1.0)
-    for p in pieces:
-        p.apply_translation(-com)
-    mesh = trimesh.util.concatenate(pieces) if len(pieces) > 1 else pieces[0].copy()
-    return _finish(name, cat, mesh, pieces, np.zeros(3), inertia, volume)
-
-
-@functools.cache
-def load_library_object(name: str) -> ObjectModel:
-    """The library object ``name`` (cached; treat the returned meshes as read-only).
-
-    Raises:
-        InvalidMesh: if ``name`` is not a library name; the message lists valid ones.
-    """
-    return build_library_object(name)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -490,7 +252,7 @@ def _single_hull(hull_vertices: np.ndarray) -> list[trimesh.Trimesh]:
     pts = inscribed_hull(hull_vertices, MAX_HULL_VERTICES)
     if pts is None:
         raise InvalidMesh("mesh has zero volume (flat or degenerate: all points coplanar?)")
-    return [_convex(pts)]
+    return [convex_piece(pts)]
 
 
 def load_mesh_object(
@@ -558,10 +320,10 @@ def load_mesh_object(
         volume, com = float(mesh.volume), np.asarray(mesh.center_mass)
         inertia = np.asarray(mesh.moment_inertia)  # unit density, about com
     else:
-        volume, com, inertia = _mass_properties(pieces, 1.0)
+        volume, com, inertia = mass_properties(pieces, 1.0)
     stem = os.path.splitext(os.path.basename(path))[0]
     support = hull.points[hull.vertices]
-    return _finish(name or stem, "mesh", mesh, pieces, com, inertia, volume, support)
+    return finish_object(name or stem, "mesh", mesh, pieces, com, inertia, volume, support)
 
 
 # ---------------------------------------------------------------------------------------------

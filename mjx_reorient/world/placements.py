@@ -439,7 +439,7 @@ def measure_stability(
         ``{"fraction", "stable", "total", "seconds", "failures": [(name, row, dt, dr), ...],
         "candidate_seconds": mean time to build one candidate set}``.
     """
-    from mjx_reorient.world.objects import library_names, load_library_object
+    from mjx_reorient.world.library import library_names, load_library_object
 
     names = library_names() if names is None else list(names)
     t0 = time.perf_counter()

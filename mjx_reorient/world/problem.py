@@ -27,8 +27,8 @@ import numpy as np
 from mjx_reorient.errors import InvalidMesh, InvalidPose, InvalidProblem
 from mjx_reorient.geometry import check_pose, pose_to_matrix
 from mjx_reorient.jsonio import read_json
+from mjx_reorient.world import library, placements
 from mjx_reorient.world import objects as objlib
-from mjx_reorient.world import placements
 
 __all__ = [
     "FORMAT",
@@ -189,7 +189,7 @@ def _load_object(spec, base_dir: Path, what: str) -> tuple[objlib.ObjectModel, d
             f'{what}: expected an object like {{"library": name}} or {{"mesh": path, "scale": s}}'
         )
     if "library" in spec:
-        return objlib.load_library_object(str(spec["library"])), {"library": str(spec["library"])}
+        return library.load_library_object(str(spec["library"])), {"library": str(spec["library"])}
     if "mesh" in spec:
         scale = spec.get("scale", 1.0)
         if not isinstance(scale, (int, float)) or not math.isfinite(scale) or scale <= 0:
@@ -500,9 +500,9 @@ def sample_problem(
 
     rng = np.random.default_rng(seed)
     table = config.table
-    names = objlib.library_names()
+    names = library.library_names()
     name = object_name or names[int(rng.integers(len(names)))]
-    obj = objlib.load_library_object(name)
+    obj = library.load_library_object(name)
     stable = placements.stable_placements(obj, table_height=table.height)
     probs = np.asarray(stable.probs, dtype=float)
     probs = probs / probs.sum()
@@ -548,7 +548,7 @@ def sample_problem(
             item = Clutter(pose=pose, half_size=h, source={"box": list(h)})
         else:
             cname = names[int(rng.integers(len(names)))]
-            cobj = objlib.load_library_object(cname)
+            cobj = library.load_library_object(cname)
             cst = placements.stable_placements(cobj, table_height=table.height)
             k = int(np.argmax(cst.probs))
             pose = _resting_pose(cobj, cst, k, rng.uniform(-np.pi, np.pi), xy)
