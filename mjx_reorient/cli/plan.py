@@ -62,6 +62,8 @@ def cmd_solve(args) -> int:
         kinds = s.get("failures_by_kind")
         if isinstance(kinds, dict) and kinds:
             print("failures by kind: " + ", ".join(f"{k} {v}" for k, v in kinds.items()))
+    for w in s.get("warnings", []) if isinstance(s, dict) else ():
+        print(f"warning: {w}")  # e.g. an end the object alone does not stay at in MuJoCo
     print(f"wrote {out}")
     if args.plot and len(plan.anytime):
         from mjx_reorient.viz.plot import plot_anytime

@@ -57,6 +57,7 @@ VERDICTS = (
     "no_grasp_at_goal",
     "start_touches_clutter",
     "goal_touches_clutter",
+    "goal_not_at_rest",
     "no_chain",
     "chain_too_long",
     "no_shared_grasp",
@@ -71,18 +72,17 @@ VERDICTS = (
   pose (impossible for this hand);
 * ``start_touches_clutter`` / ``goal_touches_clutter``: the object resting at that pose
   already penetrates a clutter item; the held object may touch no clutter and the grasp fixes
-  it where it rests, so no plan passes ``check`` (impossible as posed);
+  it where it rests, so no plan passes ``check`` (impossible as posed); ``goal_not_at_rest``: the
+  object alone does not stay at the goal in MuJoCo (:mod:`~mjx_reorient.search.rest_verdict`);
 * ``no_chain``: no chain of intermediate resting poses of any length (every resting orientation
   of the hull, any yaw, anywhere on the table) shares grasps between start and goal, by the
   table test alone (:mod:`~mjx_reorient.search.chain_proof`; impossible for this hand and grasp
   set); ``chain_too_long``: the shortest such chain has more than ``max_depth`` poses;
 * ``no_shared_grasp``: no candidate of the set shares a grasp with both ends at its real pose
-  (clutter included), though the table test allowed one (or the paper's set, which proves
-  nothing);
+  (clutter included), though the table test allowed one (or the paper's set: proves nothing);
 * ``ik_unreachable``: shared grasps exist but the arm reaches none of them where needed;
 * ``planning_failed``: every chain tried failed in IK of a set-down or in motion planning;
-* ``budget_exhausted``: chains remained untried when the budget ran out (not found in time);
-* ``interrupted``: stopped by the user.
+* ``budget_exhausted``: untried chains left when the budget ran out; ``interrupted``: by the user.
 """
 
 FAR = 1.0e3

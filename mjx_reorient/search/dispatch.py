@@ -7,11 +7,16 @@ exported model (:data:`~mjx_reorient.search.model.LEARNED`).
 
 from __future__ import annotations
 
+import time
+from dataclasses import replace
+
 from mjx_reorient.errors import InvalidConfig
+from mjx_reorient.motion.at_rest import settle
 from mjx_reorient.motion.plan import Plan
 from mjx_reorient.search.anytime import solve_anytime
 from mjx_reorient.search.esce import solve_esce
 from mjx_reorient.search.model import LEARNED
+from mjx_reorient.search.rest_verdict import goal_refusal, with_rest
 from mjx_reorient.search.solvers import SolverConfig, solve_es
 from mjx_reorient.world.problem import Problem
 
@@ -37,10 +42,36 @@ def solve(
         model: the learned model (``learn.infer.ReorientModel``) for ``anytime`` / ``esce``;
             None loads ``models/default/`` of the repository.
         on_improvement: called with each better :class:`Plan` as soon as it is found.
+
+    With ``config.rest_check`` (default) the object alone is first settled at the goal in
+    MuJoCo: a goal it does not stay at is refused (verdict ``goal_not_at_rest``); a start or goal
+    it moves from visibly is warned about in ``stats["warnings"]``
+    (:mod:`~mjx_reorient.search.rest_verdict`).
     """
+    t0 = time.perf_counter()
     config = SolverConfig() if config is None else config
     if name not in SOLVERS:
         raise InvalidConfig(f"solver {name!r} is unknown; valid solvers: {sorted(SOLVERS)}")
+    if not config.rest_check:
+        return _run(problem, name, config, model, on_improvement)
+    # The object alone settled at the goal (search/rest_verdict.py): refused when it does not
+    # stay there; the time counts against the budget and into the plan's times.
+    refused, goal = goal_refusal(problem, t0)
+    if refused is not None:
+        return replace(refused, solver=name)
+    before = time.perf_counter() - t0
+    if before < config.budget:
+        config = replace(config, budget=config.budget - before)
+    cb = on_improvement
+    if cb is not None:
+        cb = lambda p: on_improvement(with_rest(p, goal, before))  # noqa: E731
+    plan = _run(problem, name, config, model, cb)
+    t1 = time.perf_counter()
+    start = settle(problem.obj, problem.start_pose, problem.table.height)
+    return with_rest(plan, goal, before, start, time.perf_counter() - t1)
+
+
+def _run(problem, name, config, model, on_improvement) -> Plan:
     if name in LEARNED:
         return SOLVERS[name](problem, config, model=model, on_improvement=on_improvement)
     plan = SOLVERS[name](problem, config)

@@ -63,6 +63,11 @@ class SolverConfig:
     own pieces), so only sequences that can fail nowhere but in a transit are planned; and the
     hand masks of all candidate poses computed together. Exact: the same plans; False is the
     path before issue 16 (one pose's mask at a time, every sequence planned)."""
+    rest_check: bool = True
+    """:func:`~mjx_reorient.search.dispatch.solve` settles the object alone at the goal and the
+    start in MuJoCo first: a goal it does not stay at is refused (``goal_not_at_rest``), an end
+    it moves from is warned about (:mod:`~mjx_reorient.search.rest_verdict`). Solvers called
+    directly skip it."""
 
     def __post_init__(self):
         if not (np.isfinite(self.budget) and self.budget > 0):

@@ -1,0 +1,185 @@
+"""Whether the object rests at a pose: a short MuJoCo settle of the object alone on the table.
+
+A kinematic plan sets the object down exactly at the goal and opens the hand; in physics
+(:func:`~mjx_reorient.motion.execution.execute_plan`) it then settles under gravity. A goal the
+object does not rest at (a lumpy object on a marginal face, a lying bottle at a roll it does not
+keep) makes every plan end away from it: on novel_dev n037_lumpy's goal the object alone settles
+11.1 deg away, beyond the 10 deg that ``execute`` accepts. :func:`settle` simulates exactly that:
+the object alone, released at rest at the pose, on a table top of the scene's friction, with the
+physics options of the scene (timestep, impratio, cone, integrator) and of ``execute`` (noslip
+iterations), until it is still (or ``max_time``); the drift from the pose is the answer.
+
+The dynamics of an object alone on a flat table do not depend on where on the table it is, so
+the pose is moved to the table's origin before the run; the result is cached in memory and on
+disk (:mod:`mjx_reorient.diskcache`, ``rest/<sha256>.npz``) by the object's collision pieces,
+mass properties, the pose relative to the table top and the settings. Clutter is not simulated
+(a pose penetrating it is the solvers' ``*_touches_clutter`` verdict).
+"""
+
+from __future__ import annotations
+
+import functools
+import hashlib
+import math
+from dataclasses import dataclass
+
+import mujoco
+import numpy as np
+
+from mjx_reorient.diskcache import cache_dir, read_npz, write_npz
+from mjx_reorient.geometry import check_pose, quat_to_matrix, rotation_angle
+from mjx_reorient.motion.execution_config import ExecConfig
+from mjx_reorient.world import robot
+from mjx_reorient.world.objects import add_object_to_spec
+
+__all__ = ["RestResult", "TOL", "VERSION", "settle"]
+
+VERSION = 1
+"""Part of the cache key: bump when the simulation changes."""
+
+_EXEC = ExecConfig()
+TOL = (_EXEC.pos_tol, _EXEC.rot_tol)
+"""[m], [rad]: within these of the pose the object counts at rest (``execute``'s goal test)."""
+
+
+@dataclass(frozen=True)
+class RestResult:
+    """The object alone released at ``pose`` on the table, after it settled."""
+
+    pose: np.ndarray
+    """(7,) the pose it was released at (world frame)."""
+    settled: np.ndarray
+    """(7,) where it came to rest (world frame; the run's xy moved back under ``pose``)."""
+    pos_drift: float
+    """[m] distance of ``settled`` from ``pose``."""
+    rot_drift: float
+    """[rad] angle between their orientations."""
+    still: bool
+    """It came to rest before ``max_time`` (else ``settled`` is where it was then)."""
+    sim_time: float
+    """[s] simulated."""
+
+    def at_rest(self, pos_tol: float = TOL[0], rot_tol: float = TOL[1]) -> bool:
+        """It stays within ``pos_tol`` [m] / ``rot_tol`` [rad] of the pose (default: the
+        tolerance within which ``execute`` counts the object at its goal)."""
+        return self.pos_drift <= pos_tol and self.rot_drift <= rot_tol
+
+    def describe(self) -> str:
+        """``"moves 5.5 mm / 11.1 deg"`` (and ``", still moving after 2.0 s"``)."""
+        out = f"moves {self.pos_drift * 1e3:.1f} mm / {math.degrees(self.rot_drift):.1f} deg"
+        return out if self.still else f"{out}, still moving after {self.sim_time:.1f} s"
+
+    def as_dict(self) -> dict:
+        """JSON-serialisable summary (the plans' ``stats["rest"]``)."""
+        return {
+            "pos_drift_mm": round(self.pos_drift * 1e3, 2),
+            "rot_drift_deg": round(math.degrees(self.rot_drift), 2),
+            "still": bool(self.still),
+            "settled_pose": [float(v) for v in self.settled],
+        }
+
+
+@functools.lru_cache(maxsize=1)
+def _scene_options() -> tuple[float, float, int, int, int]:
+    """(timestep, impratio, cone, integrator, solver) of the robot scene's MJCF."""
+    m = robot.load_spec().compile()
+    o = m.opt
+    return float(o.timestep), float(o.impratio), int(o.cone), int(o.integrator), int(o.solver)
+
+
+@functools.lru_cache(maxsize=4)
+def _model(obj) -> mujoco.MjModel:
+    """The object as a free body (its pose is set in ``qpos``) above a table top at z = 0."""
+    ts, imp, cone, integ, solver = _scene_options()
+    spec = mujoco.MjSpec()
+    spec.option.timestep = ts
+    spec.option.impratio = imp
+    spec.option.cone = cone
+    spec.option.integrator = integ
+    spec.option.solver = solver
+    if _EXEC.noslip_iterations is not None:
+        spec.option.noslip_iterations = int(_EXEC.noslip_iterations)
+    spec.worldbody.add_geom(  # the scene's table geom (world/scene.py), wide enough to roll on
+        name="table",
+        type=mujoco.mjtGeom.mjGEOM_BOX,
+        size=[1.0, 1.0, 0.05],
+        pos=[0.0, 0.0, -0.05],
+        friction=[1.0, 0.005, 0.0001],
+    )
+    add_object_to_spec(spec, obj, "object", [0, 0, 1, 1, 0, 0, 0], free=True, visual=False)
+    return spec.compile()
+
+
+def _key(obj, rel_pose: np.ndarray, max_time: float, still_time: float) -> str:
+    h = hashlib.sha256()
+    h.update(f"rest/{VERSION}/{_scene_options()}/{_EXEC.noslip_iterations}".encode())
+    for hull in obj.hulls:
+        h.update(np.ascontiguousarray(np.asarray(hull.vertices, np.float64)).tobytes())
+        h.update(np.ascontiguousarray(np.asarray(hull.faces, np.int64)).tobytes())
+    h.update(np.asarray([obj.mass, *np.asarray(obj.com).ravel()], np.float64).tobytes())
+    h.update(np.asarray(obj.inertia, np.float64).tobytes())
+    h.update(np.round(rel_pose, 9).astype(np.float64).tobytes())
+    h.update(np.asarray([max_time, still_time], np.float64).tobytes())
+    return h.hexdigest()
+
+
+_MEMO: dict[str, tuple[np.ndarray, bool, float]] = {}
+
+
+def settle(
+    obj,
+    pose,
+    table_height: float,
+    max_time: float = 2.0,
+    still_time: float = 0.1,
+    min_time: float = 0.3,
+) -> RestResult:
+    """Release ``obj`` at ``pose`` (7,) at rest on a table top at ``table_height`` and simulate
+    until it is still: linear speed below 2 mm/s and angular below 0.02 rad/s for ``still_time``
+    [s], after at least ``min_time`` [s]; at most ``max_time`` [s]. Cached (module docstring).
+    """
+    p = check_pose(pose, "pose")
+    rel = p.copy()
+    rel[:2] = 0.0
+    rel[2] = p[2] - table_height
+    rel[3:] /= np.linalg.norm(rel[3:])
+    key = _key(obj, rel, max_time, still_time)
+    hit = _MEMO.get(key)
+    if hit is None:
+        path = cache_dir() / "rest" / f"{key}.npz"
+        got = read_npz(path, ("settled", "still", "sim_time"), lambda a: a["settled"].shape == (7,))
+        if got is not None:
+            hit = (got["settled"], bool(got["still"]), float(got["sim_time"]))
+        else:
+            hit = _simulate(obj, rel, max_time, still_time, min_time)
+            write_npz(path, settled=hit[0], still=np.asarray(hit[1]), sim_time=np.asarray(hit[2]))
+        _MEMO[key] = hit
+    rel_settled, still, sim_time = hit
+    settled = np.asarray(rel_settled, float).copy()
+    settled[:2] += p[:2]
+    settled[2] += table_height
+    return RestResult(
+        pose=p,
+        settled=settled,
+        pos_drift=float(np.linalg.norm(settled[:3] - p[:3])),
+        rot_drift=float(rotation_angle(quat_to_matrix(p[3:]), quat_to_matrix(settled[3:]))),
+        still=still,
+        sim_time=sim_time,
+    )
+
+
+def _simulate(obj, rel, max_time, still_time, min_time) -> tuple[np.ndarray, bool, float]:
+    m = _model(obj)
+    d = mujoco.MjData(m)
+    d.qpos[:7] = rel
+    mujoco.mj_forward(m, d)
+    dt = float(m.opt.timestep)
+    need = max(1, int(round(still_time / dt)))
+    calm = 0
+    for k in range(int(round(max_time / dt))):
+        mujoco.mj_step(m, d)
+        v = d.qvel[:6]
+        calm = calm + 1 if np.linalg.norm(v[:3]) < 2e-3 and np.linalg.norm(v[3:]) < 0.02 else 0
+        if calm >= need and (k + 1) * dt >= min_time:
+            return d.qpos[:7].copy(), True, (k + 1) * dt
+    return d.qpos[:7].copy(), False, float(d.time)
