@@ -8,7 +8,8 @@ them in MuJoCo physics under different :class:`ExecConfig` settings.
 
 ``exec`` writes one CSV row per solved plan that passes ``check``: physics success, the first
 failure event (as issue17_eval.py), the largest slip of the object in the tcp frame while held,
-the deepest held object-table contact and the physics wall time. ``--set KEY=VALUE`` overrides an
+the deepest held object-table contact and the largest table force on the held object [N], how
+many set-downs the guard stopped, and the physics wall time. ``--set KEY=VALUE`` overrides an
 ``ExecConfig`` field (numbers, ``none``, ``true`` / ``false``). A broken plan file gives one line.
 """
 
@@ -34,6 +35,8 @@ FIELDS = [
     "events",
     "max_slip_mm",
     "max_table_mm",
+    "max_table_N",
+    "set_downs",
     "pos_err_mm",
     "rot_err_deg",
     "wall_s",
@@ -73,6 +76,7 @@ def config_from(sets: list[str]):
 
 
 def cmd_solve(args) -> int:
+    from mjx_reorient.errors import ReorientError
     from mjx_reorient.motion.plan import save_plan
     from mjx_reorient.search.dispatch import solve
     from mjx_reorient.search.solvers import SolverConfig
@@ -82,7 +86,13 @@ def cmd_solve(args) -> int:
         dst = args.out / f"{pf.stem}.plan.json"
         if dst.exists():
             continue
-        problem = load_problem(pf)
+        try:
+            problem = load_problem(pf)
+        except ReorientError as e:  # e.g. a mesh whose convex decomposition fails: no plan file
+            print(
+                json.dumps({"problem": pf.stem, "status": "load_error", "why": str(e)}), flush=True
+            )
+            continue
         cfg = SolverConfig(budget=args.budget)
         if args.set_down_clearance is not None:  # a proposed SequenceConfig field
             from dataclasses import fields, replace
@@ -111,11 +121,13 @@ def cmd_solve(args) -> int:
 def _execute(plan, problem, cfg, timed=False):
     """execute_plan, also measuring the largest slip [m] of the held object in the tcp frame
     and the deepest object-table contact [m] while it is held (the step wrapped, not changed)."""
+    import mujoco
     import numpy as np
 
     from mjx_reorient.motion import execution
 
-    seen = {"slip": 0.0, "table": 0.0}
+    seen = {"slip": 0.0, "table": 0.0, "force": 0.0}
+    f6 = np.zeros(6)
     orig = execution._Runner.step
 
     def step(self):
@@ -132,6 +144,11 @@ def _execute(plan, problem, cfg, timed=False):
             )
             if hit.any():
                 seen["table"] = max(seen["table"], float(-dist[hit].min()))
+                f = 0.0
+                for i in np.nonzero(hit)[0]:
+                    mujoco.mj_contactForce(self.model, self.data, int(i), f6)
+                    f += float(f6[0])
+                seen["force"] = max(seen["force"], f)
 
     execution._Runner.step = step
     try:
@@ -145,7 +162,7 @@ def _execute(plan, problem, cfg, timed=False):
         res = execution.execute_plan(plan, problem, cfg, trajectory=traj)
     finally:
         execution._Runner.step = orig
-    return res, seen["slip"], seen["table"]
+    return res, seen["slip"], seen["table"], seen["force"]
 
 
 def cmd_exec(args) -> int:
@@ -169,7 +186,8 @@ def cmd_exec(args) -> int:
             continue
         if plan.status != "solved" or not check_plan(plan, problem).ok:
             continue
-        res, slip, table = _execute(plan, problem, cfg, args.timed)
+        res, slip, table, force = _execute(plan, problem, cfg, args.timed)
+        stops = getattr(res, "set_down_stops", None)  # the guarded set-down (session 7 on)
         ev = _events(res)
         row = dict(
             plan=pf.name.split(".")[0],
@@ -178,6 +196,8 @@ def cmd_exec(args) -> int:
             events=" ".join(f"{r}@{t:.2f}" for t, r in ev)[:300],
             max_slip_mm=round(slip * 1000, 2),
             max_table_mm=round(table * 1000, 2),
+            max_table_N=round(force, 1),
+            set_downs="" if stops is None else f"{len(stops)} stopped",
             pos_err_mm=round(res.pos_err * 1000, 2),
             rot_err_deg=round(float(res.rot_err) * 57.29578, 2),
             wall_s=round(res.wall_time, 2),

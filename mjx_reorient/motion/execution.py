@@ -23,7 +23,9 @@ each move. A grasp closes the fingers under position control until they stop on 
 squeezes with ``grip_force`` (force control, the Franka Hand's 70 N) until the release. Given a timed trajectory
 (:func:`mjx_reorient.motion.trajectory.time_plan`), :func:`execute_plan` instead follows its
 samples at its rate, as a real Panda would (``follow_control``: PD or position targets), with the
-fingers closing and opening during its grasp and release dwells and no waiting.
+fingers closing and opening during its grasp and release dwells and no waiting. A move that ends
+in a release is a guarded set-down (``set_down_force``, :mod:`.execution_setdown`): it stops once
+the table carries the object instead of pressing it in with the arm's stiffness.
 """
 
 from __future__ import annotations
@@ -39,7 +41,9 @@ import numpy as np
 from mjx_reorient.errors import InvalidConfig, InvalidPlan
 from mjx_reorient.motion.contacts import ContactPolicy, ContactState
 from mjx_reorient.motion.execution_config import ExecConfig, ExecResult
+from mjx_reorient.motion.execution_follow import TimedFollow
 from mjx_reorient.motion.execution_grip import ForceGrip, timed_targets
+from mjx_reorient.motion.execution_setdown import SetDownGuard
 from mjx_reorient.motion.plan import Plan, Step, pose_error
 from mjx_reorient.motion.recorder import VideoRecorder
 from mjx_reorient.world import robot
@@ -48,7 +52,7 @@ from mjx_reorient.world.problem import Problem
 __all__ = ["ExecConfig", "ExecResult", "execute_plan"]
 
 
-class _Runner:
+class _Runner(TimedFollow):
     """One physics run: the scene, the actuator ids and the contact/drop monitors."""
 
     def __init__(
@@ -115,6 +119,15 @@ class _Runner:
         self.is_object[self.scene.object_geoms] = True
         self.oq = self.scene.object_qpos
         self.obj_body = self.scene.object_body
+        self.guard = (
+            None
+            if config.set_down_force is None
+            else SetDownGuard(
+                m, self.scene.table_geom, self.is_object, config.set_down_force, config.lift_radius
+            )
+        )
+        self.hold_q: np.ndarray | None = None  # where a guarded set-down stopped the arm
+        self._zero7 = np.zeros(7)
 
         # the start state from the problem, not from scene.data, which a shared scene's other
         # users (IK, the planner) may have moved
@@ -160,6 +173,16 @@ class _Runner:
 
     def object_pose(self) -> np.ndarray:
         return self.data.qpos[self.oq : self.oq + 7].copy()
+
+    def _object_pos(self) -> np.ndarray:
+        return self.data.qpos[self.oq : self.oq + 3]
+
+    def _guard_begin(self) -> SetDownGuard | None:
+        """Arm the set-down guard for the move now starting (None without one)."""
+        if self.guard is not None:
+            nxt = self.placements[min(self.n_released, len(self.placements) - 1)]
+            self.guard.begin(nxt[:2], float(self._object_pos()[2]))
+        return self.guard
 
     def step(self) -> None:
         m, d = self.model, self.data
@@ -221,23 +244,32 @@ class _Runner:
 
     # -- steps --------------------------------------------------------------------------------
 
-    def move(self, q: np.ndarray) -> bool:
-        """Track waypoints (N, 7); True if the arm converged on the last one."""
+    def move(self, q: np.ndarray, set_down: bool = False) -> bool:
+        """Track waypoints (N, 7); True if the arm converged on the last one. A ``set_down``
+        move (one that ends in a release) is guarded: it stops where the table's force on the
+        object passes ``set_down_force`` (then True once the arm is still)."""
         d, cfg = self.data, self.cfg
         arm = self.scene.arm_qpos
         path = np.vstack([d.ctrl[self.arm_act], q])
+        guard = self._guard_begin() if set_down else None
+        goal = q[-1]
         for target in timed_targets(path, cfg.max_joint_speed, cfg.max_joint_accel, self.dt):
             d.ctrl[self.arm_act] = target
             self.step()
             self.max_track = max(self.max_track, float(np.abs(d.qpos[arm] - target).max()))
+            if guard is not None and guard.should_stop(d, self._object_pos()):
+                goal = d.ctrl[self.arm_act] = d.qpos[arm].copy()  # stop where the arm is
+                break
+        if guard is not None:
+            guard.end()
         for _ in range(int(round(cfg.converge_timeout / self.dt))):
             if (
-                np.abs(d.qpos[arm] - q[-1]).max() < cfg.converge_tol
+                np.abs(d.qpos[arm] - goal).max() < cfg.converge_tol
                 and np.abs(d.qvel[self.arm_dof]).max() < cfg.converge_vel
             ):
                 return True
             self.step()
-        return bool(np.abs(d.qpos[arm] - q[-1]).max() < cfg.converge_tol)
+        return bool(np.abs(d.qpos[arm] - goal).max() < cfg.converge_tol)
 
     def grasp(self, width: float) -> None:
         d, cfg = self.data, self.cfg
@@ -291,71 +323,6 @@ class _Runner:
         self.state = ContactState.FREE
         self.spots = []
         self.n_released += 1
-
-    # -- following a timed trajectory ---------------------------------------------------------
-
-    def _track(self, q: np.ndarray, qd: np.ndarray, qdd: np.ndarray | None = None) -> None:
-        """Hold the arm's actuator targets on one trajectory sample for ``1 / rate`` seconds;
-        in ``"pd"`` mode with the feedforward torque ``M(q) qdd`` of the sample's acceleration
-        (gravity is compensated by the model, ``gravcomp``)."""
-        d, m = self.data, self.model
-        pd = self.cfg.follow_control == "pd"
-        ctrl = q + self.kv_over_kp * qd if pd else q
-        d.ctrl[self.arm_act] = np.clip(ctrl, self.ctrl_lo, self.ctrl_hi)
-        ff = pd and qdd is not None and bool(np.any(qdd))
-        for _ in range(self.substeps):
-            if ff:
-                self._acc[self.arm_dof] = qdd
-                mujoco.mj_mulM(m, d, self._tau, self._acc)
-                d.qfrc_applied[self.arm_dof] = self._tau[self.arm_dof]
-            self.step()
-            self.max_track = max(
-                self.max_track, float(np.abs(d.qpos[self.scene.arm_qpos] - q).max())
-            )
-        if ff:
-            d.qfrc_applied[self.arm_dof] = 0.0
-
-    def follow_move(self, traj, rows: np.ndarray) -> bool:
-        """Follow a move's samples; True if the arm is within ``converge_tol`` of the last one
-        when they end (no waiting: the trajectory's time is the robot's)."""
-        for r in rows:
-            self._track(traj.q[r], traj.qd[r], traj.qdd[r])
-        if not len(rows):
-            return True
-        return bool(
-            np.abs(self.data.qpos[self.scene.arm_qpos] - traj.q[rows[-1]]).max()
-            < self.cfg.converge_tol
-        )
-
-    def follow_grasp(self, traj, rows: np.ndarray, width: float) -> None:
-        """A grasp's dwell: the arm holds still, the fingers close over ``close_time`` (or the
-        dwell, if shorter) and stay closed; the dwell's last ``grip_ramp`` seconds ramp up the
-        grip force."""
-        start, target = self._grasp_begin(width)
-        ramp = int(round(self.cfg.grip_ramp * traj.rate)) if self.cfg.grip_force else 0
-        ramp = min(ramp, max(0, len(rows) - 1))  # the squeeze takes the dwell's last samples
-        close = len(rows) - ramp
-        n = max(1, min(close, int(round(self.cfg.close_time * traj.rate))))
-        f0 = 0.0
-        for k, r in enumerate(rows, 1):
-            if k <= close:
-                self.data.ctrl[self.finger_act] = start + (target - start) * min(1.0, k / n)
-            else:
-                if k == close + 1:
-                    f0 = self.grip.begin(self.data)
-                self.grip.ramp(f0, (k - close) / ramp)
-            self._track(traj.q[r], traj.qd[r])
-        if not ramp:
-            f0 = self.grip.begin(self.data)
-            if self.cfg.grip_force is not None:
-                self.grip.ramp(f0, 1.0)
-        self._grasp_end()
-
-    def follow_release(self, traj, rows: np.ndarray, width: float | None) -> None:
-        self._release_begin(width)
-        for r in rows:
-            self._track(traj.q[r], traj.qd[r])
-        self._release_end()
 
 
 def execute_plan(
@@ -441,10 +408,11 @@ def execute_plan(
             run.recorder.keyframe(run.data, "start")
         run.run_for(config.start_settle)
         for i, step in enumerate(plan.steps):
+            down = i + 1 < len(plan.steps) and plan.steps[i + 1].kind == "release"
             if trajectory is None:
-                _do_step(run, i, step, unconverged)
+                _do_step(run, i, step, unconverged, down)
             else:
-                _follow_step(run, trajectory, i, step, unconverged)
+                _follow_step(run, trajectory, i, step, unconverged, down)
             if run.recorder is not None:
                 run.recorder.keyframe(run.data, f"step{i:02d}_{step.kind}")
         run.run_for(config.final_settle)
@@ -491,13 +459,14 @@ def execute_plan(
         unconverged_moves=unconverged,
         failed_rules=failed,
         violations=events,
+        set_down_stops=[] if run.guard is None else run.guard.stops,
         video=run.recorder.output if run.recorder is not None else None,
     )
 
 
-def _do_step(run: _Runner, i: int, step: Step, unconverged: list[int]) -> None:
+def _do_step(run: _Runner, i: int, step: Step, unconverged: list[int], down: bool) -> None:
     if step.kind == "move":
-        if not run.move(step.q):
+        if not run.move(step.q, down):
             unconverged.append(i)
     elif step.kind == "grasp":
         run.grasp(float(step.width))
@@ -505,10 +474,12 @@ def _do_step(run: _Runner, i: int, step: Step, unconverged: list[int]) -> None:
         run.release(step.width)
 
 
-def _follow_step(run: _Runner, traj, i: int, step: Step, unconverged: list[int]) -> None:
+def _follow_step(
+    run: _Runner, traj, i: int, step: Step, unconverged: list[int], down: bool
+) -> None:
     rows = traj.step_samples(i)
     if step.kind == "move":
-        if not run.follow_move(traj, rows):
+        if not run.follow_move(traj, rows, down):
             unconverged.append(i)
     elif step.kind == "grasp":
         run.follow_grasp(traj, rows, float(step.width))

@@ -57,6 +57,13 @@ class ExecConfig:
     """The fingers have stopped when both are slower than this, in [m/s], for ``stop_time``."""
     stop_time: float = 0.05
     """How long in [s] the fingers must be still to count as stopped."""
+    set_down_force: float | None = 10.0
+    """Guarded set-down (:mod:`~mjx_reorient.motion.execution_setdown`): a move that ends in a
+    release stops where the table's normal force on the held object first exceeds this, in [N]
+    (armed once the object is lifted 5 mm and within ``lift_radius`` of the plan's next
+    placement), and the arm holds there through the release, as a robot watching its wrist force
+    sets down. None: the move runs to its last waypoint whatever the force (a bottle sitting
+    1.3 mm low in the hand was then pressed 125 N, 3.2 mm into the table)."""
     release_time: float = 0.4
     """Time in [s] the fingers get to open at a release before the next step."""
     start_settle: float = 0.2
@@ -158,7 +165,7 @@ class ExecConfig:
             raise InvalidConfig(
                 f"ExecConfig.grip_friction must be >= 0, got {self.grip_friction!r}"
             )
-        for name in ("max_joint_accel", "grip_force"):
+        for name in ("max_joint_accel", "grip_force", "set_down_force"):
             v = getattr(self, name)
             if v is not None and not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
                 raise InvalidConfig(
@@ -215,6 +222,9 @@ class ExecResult:
     violations: list[dict] = field(default_factory=list)
     """The first counted contact of each contact rule: ``{"rule", "time" [s], "geom1",
     "geom2", "depth" [m]}`` (``geom1`` is the robot's or the object's geom)."""
+    set_down_stops: list[dict] = field(default_factory=list)
+    """One ``{"time" [s], "force" [N], "z" [m]}`` per set-down the guard stopped (the table's
+    force on the object and the object's height then)."""
     video: str | None = None
     """Path of the video or keyframe folder written, or None."""
 
