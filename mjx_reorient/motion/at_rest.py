@@ -9,8 +9,9 @@ the object alone, released at rest at the pose, on a table top of the scene's fr
 physics options of the scene (timestep, impratio, cone, integrator) and of ``execute`` (noslip
 iterations), until it is still (or ``max_time``); the drift from the pose is the answer.
 
-The dynamics of an object alone on a flat table do not depend on where on the table it is, so
-the pose is moved to the table's origin before the run; the result is cached in memory and on
+The dynamics of an object alone on a flat table do not depend on where on the table it is nor
+on its yaw, so the pose is moved to the table's origin at a canonical yaw before the run (one
+run serves every yaw and spot of a resting orientation); the result is cached in memory and on
 disk (:mod:`mjx_reorient.diskcache`, ``rest/<sha256>.npz``) by the object's collision pieces,
 mass properties, the pose relative to the table top and the settings. Clutter is not simulated
 (a pose penetrating it is the solvers' ``*_touches_clutter`` verdict).
@@ -27,7 +28,7 @@ import mujoco
 import numpy as np
 
 from mjx_reorient.diskcache import cache_dir, read_npz, write_npz
-from mjx_reorient.geometry import check_pose, quat_to_matrix, rotation_angle
+from mjx_reorient.geometry import check_pose, matrix_to_quat, quat_to_matrix, rotation_angle
 from mjx_reorient.motion.execution_config import ExecConfig
 from mjx_reorient.world import robot
 from mjx_reorient.world.objects import add_object_to_spec
@@ -118,7 +119,7 @@ def _key(obj, rel_pose: np.ndarray, max_time: float, still_time: float) -> str:
         h.update(np.ascontiguousarray(np.asarray(hull.faces, np.int64)).tobytes())
     h.update(np.asarray([obj.mass, *np.asarray(obj.com).ravel()], np.float64).tobytes())
     h.update(np.asarray(obj.inertia, np.float64).tobytes())
-    h.update(np.round(rel_pose, 9).astype(np.float64).tobytes())
+    h.update((np.round(rel_pose, 9) + 0.0).astype(np.float64).tobytes())  # no -0.0
     h.update(np.asarray([max_time, still_time], np.float64).tobytes())
     return h.hexdigest()
 
@@ -139,10 +140,13 @@ def settle(
     [s], after at least ``min_time`` [s]; at most ``max_time`` [s]. Cached (module docstring).
     """
     p = check_pose(pose, "pose")
-    rel = p.copy()
-    rel[:2] = 0.0
-    rel[2] = p[2] - table_height
-    rel[3:] /= np.linalg.norm(rel[3:])
+    r = quat_to_matrix(p[3:] / np.linalg.norm(p[3:]))
+    # Yaw and x-y do not change the dynamics: settle at a canonical yaw (the most horizontal
+    # body axis along +x; the axes' heights do not depend on yaw) at the origin, turn it back.
+    ax = r[:, int(np.argmin(np.abs(r[2])))]
+    yaw = float(np.arctan2(ax[1], ax[0]))
+    rz = np.array([[np.cos(yaw), -np.sin(yaw), 0.0], [np.sin(yaw), np.cos(yaw), 0.0], [0, 0, 1.0]])
+    rel = np.concatenate([[0.0, 0.0, p[2] - table_height], matrix_to_quat(rz.T @ r)])
     key = _key(obj, rel, max_time, still_time)
     hit = _MEMO.get(key)
     if hit is None:
@@ -155,9 +159,13 @@ def settle(
             write_npz(path, settled=hit[0], still=np.asarray(hit[1]), sim_time=np.asarray(hit[2]))
         _MEMO[key] = hit
     rel_settled, still, sim_time = hit
-    settled = np.asarray(rel_settled, float).copy()
-    settled[:2] += p[:2]
-    settled[2] += table_height
+    rel_settled = np.asarray(rel_settled, float)
+    settled = np.concatenate(
+        [
+            rz @ rel_settled[:3] + [p[0], p[1], table_height],
+            matrix_to_quat(rz @ quat_to_matrix(rel_settled[3:])),
+        ]
+    )
     return RestResult(
         pose=p,
         settled=settled,

@@ -29,6 +29,7 @@ import numpy as np
 
 from mjx_reorient.errors import InvalidConfig
 from mjx_reorient.geometry import invert, pose_to_matrix
+from mjx_reorient.motion.clear_moves import clear_retreat, clear_transit_ends
 from mjx_reorient.motion.collision import CollisionChecker
 from mjx_reorient.motion.costs import (
     FAIL_COST,
@@ -296,6 +297,7 @@ class Sequencer:
         if retreat:
             t_back = _translate(tcp_pose(self.scene, q_from), local=(0, 0, -cfg.retreat_distance))
             back = self._straight(q_from, t_back)
+            back = clear_retreat(self, q_from) if back is None else back  # up, if blocked
             if back is None:
                 return None, None, "retreat after release failed"
         # Seeded from the start configuration, so a grasp's configuration depends on the grasp
@@ -382,6 +384,7 @@ class Sequencer:
             back = self._straight(
                 down_rev[0], _translate(t_place, local=(0, 0, -cfg.retreat_distance))
             )
+            back = clear_retreat(self, down_rev[0]) if back is None else back
             if back is None:
                 return lift, down_rev, None, "retreat after the final release failed"
         return lift, down_rev, back, ""
@@ -418,6 +421,8 @@ class Sequencer:
         else:
             t_tcp_obj = invert(t_grasp) @ pose_to_matrix(object_pose)
             self._held(t_tcp_obj, width, allow_table=False)
+            t_place = pose_to_matrix(target_pose) @ invert(t_tcp_obj)  # tops inside the padding:
+            lift, down_rev = clear_transit_ends(self, q_grasp, t_grasp, lift, t_place, down_rev)
             transit = self._transit(lift[-1], down_rev[-1], ("transit-held", key))
             if transit is None:
                 seg = _failed("place", "transit while holding failed", t0)

@@ -45,13 +45,9 @@ from mjx_reorient.motion.plan import Plan
 from mjx_reorient.motion.planning import PlannerConfig
 from mjx_reorient.motion.rest_contact import clutter_clearance
 from mjx_reorient.motion.sequence import Sequencer
-from mjx_reorient.search import lazy_pce
-from mjx_reorient.search.candidates import (
-    CandidateConfig,
-    Verdict,
-    grasp_candidates,
-    no_plan_verdict,
-)
+from mjx_reorient.search import lazy_pce, rest_screen
+from mjx_reorient.search.candidates import CandidateConfig, grasp_candidates
+from mjx_reorient.search.verdicts import Verdict, no_plan_verdict
 from mjx_reorient.search.chains import ChainBook, OutOfTime
 from mjx_reorient.search.model import get_model
 from mjx_reorient.search.solvers import SolverConfig
@@ -143,6 +139,7 @@ class Search:
             self.paper,
             CandidateConfig(n_candidates=pc.n_candidates),
             max_depth=pc.max_depth,
+            long_depth=pc.long_depth,
         )
         self.grasp_cands = gc
         self.n_rows = len(gc.poses)
@@ -206,7 +203,8 @@ class Search:
         first (by the sum of their ranks)."""
         pc = self.config.priority
         if self.grasp_cands is not None:  # chains through the graph of shared grasps first
-            yield from (ks for ks in self.grasp_cands.chains if len(ks) <= pc.max_depth)
+            deepest = max(pc.max_depth, pc.long_depth)
+            yield from (ks for ks in self.grasp_cands.chains if len(ks) <= deepest)
         rows = [int(k) for k in order if k != self.goal_k][: pc.multi_candidates]
         rank = {k: i for i, k in enumerate(rows)}
         for depth in range(2, pc.max_depth + 1):
@@ -285,6 +283,8 @@ class Search:
         tcps = [b._world(g, k) for g, k in zip(gs, path, strict=False)]
         widths = [self.table.width(g) for g in gs]
         bad = self.sq.screen([b.pose(k) for k in path], tcps, widths)
+        if bad is None and self.config.rest_check:  # the object stays where it is set down
+            bad = None if (j := rest_screen.unrest(self, ks)) is None else (j, rest_screen.REASON)
         if bad is None:
             return False
         b.real[b._chain_segs[c][bad[0]]] = np.inf

@@ -54,6 +54,11 @@ class PriorityConfig:
     seconds on a CPU, and the direct sequence needs no Q-value); False: the paper's order."""
     max_depth: int = 2
     """Most intermediate poses of a chain (1 = the paper; 2 = two placements)."""
+    long_depth: int = 4
+    """Grasp-aware candidates only: when no chain of at most ``max_depth`` poses exists through
+    the set's bases, the shortest chains through every resting orientation of the hull, up to
+    this many poses, are placed and planned (:mod:`~mjx_reorient.search.long_chains`; before,
+    the verdict ``chain_too_long``). 0: only ``max_depth``."""
     multi_grasps: int = 3
     """Grasps per placement used for chains of two or more intermediate poses."""
     multi_candidates: int = 12
@@ -96,6 +101,8 @@ class PriorityConfig:
             raise InvalidConfig(f"n_candidates must be >= 1, got {self.n_candidates}")
         if not 0 <= self.max_depth <= 3:
             raise InvalidConfig(f"max_depth must be in 0..3, got {self.max_depth}")
+        if not 0 <= self.long_depth <= 6:
+            raise InvalidConfig(f"long_depth must be in 0..6, got {self.long_depth}")
         if self.objective not in ("path_length", "duration"):
             raise InvalidConfig(
                 f"objective must be 'path_length' or 'duration', got {self.objective!r}"

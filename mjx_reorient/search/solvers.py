@@ -66,8 +66,8 @@ class SolverConfig:
     rest_check: bool = True
     """:func:`~mjx_reorient.search.dispatch.solve` settles the object alone at the goal and the
     start in MuJoCo first: a goal it does not stay at is refused (``goal_not_at_rest``), an end
-    it moves from is warned about (:mod:`~mjx_reorient.search.rest_verdict`). Solvers called
-    directly skip it."""
+    it moves from is warned about (:mod:`~mjx_reorient.search.rest_verdict`); the anytime solver
+    plans no chain through a placement it does not stay at (:mod:`~.rest_screen`)."""
 
     def __post_init__(self):
         if not (np.isfinite(self.budget) and self.budget > 0):
