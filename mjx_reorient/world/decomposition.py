@@ -142,6 +142,19 @@ def _piece_mesh(points: np.ndarray) -> trimesh.Trimesh | None:
         mesh = trimesh.Trimesh(vertices=hull.vertices, faces=hull.faces, process=True)
         if mesh.is_watertight and mesh.is_convex and mesh.volume > 0:
             return mesh
+    # qhull's facets as they are: trimesh drops a sliver facet of nearly collinear corners (a
+    # subdivided cylinder's cap rim, novel_dev2 tall_041), which leaves a hole
+    try:
+        sc = ConvexHull(points)
+    except (QhullError, ValueError):
+        return None
+    used = np.unique(sc.simplices)
+    remap = np.full(len(points), -1)
+    remap[used] = np.arange(len(used))
+    mesh = trimesh.Trimesh(vertices=points[used], faces=remap[sc.simplices], process=False)
+    mesh.fix_normals()
+    if mesh.is_watertight and mesh.is_convex and mesh.volume > 0:
+        return mesh
     return None
 
 
