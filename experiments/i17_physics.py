@@ -8,8 +8,9 @@ them in MuJoCo physics under different :class:`ExecConfig` settings.
 
 ``exec`` writes one CSV row per solved plan that passes ``check``: physics success, the first
 failure event (as issue17_eval.py), the largest slip of the object in the tcp frame while held,
-the deepest held object-table contact and the largest table force on the held object [N], how
-many set-downs the guard stopped, and the physics wall time. ``--set KEY=VALUE`` overrides an
+the deepest held object-table contact and the largest table force on the held object [N] (also
+during the set-downs alone: the moves that end in a release, and the releases), how many
+set-downs the guard stopped, and the physics wall time. ``--set KEY=VALUE`` overrides an
 ``ExecConfig`` field (numbers, ``none``, ``true`` / ``false``). A broken plan file gives one line.
 """
 
@@ -36,6 +37,8 @@ FIELDS = [
     "max_slip_mm",
     "max_table_mm",
     "max_table_N",
+    "setdown_N",
+    "setdown_mm",
     "set_downs",
     "pos_err_mm",
     "rot_err_deg",
@@ -119,14 +122,24 @@ def cmd_solve(args) -> int:
 
 
 def _execute(plan, problem, cfg, timed=False):
-    """execute_plan, also measuring the largest slip [m] of the held object in the tcp frame
-    and the deepest object-table contact [m] while it is held (the step wrapped, not changed)."""
+    """execute_plan, also measuring the largest slip [m] of the held object in the tcp frame,
+    the deepest object-table contact [m] and the largest table force [N] on the object while it
+    is held, and the largest force and depth during the set-downs (a move that ends in a release,
+    from when the object has left the table, and the release) (the step wrapped, not changed)."""
     import mujoco
     import numpy as np
 
     from mjx_reorient.motion import execution
 
-    seen = {"slip": 0.0, "table": 0.0, "force": 0.0}
+    seen = {
+        "slip": 0.0,
+        "table": 0.0,
+        "force": 0.0,
+        "down": False,
+        "air": False,
+        "sd_N": 0.0,
+        "sd_m": 0.0,
+    }
     f6 = np.zeros(6)
     orig = execution._Runner.step
 
@@ -142,15 +155,34 @@ def _execute(plan, problem, cfg, timed=False):
             hit = ((g[:, 0] == tab) & self.is_object[g[:, 1]]) | (
                 (g[:, 1] == tab) & self.is_object[g[:, 0]]
             )
-            if hit.any():
+            if not hit.any():
+                seen["air"] = True  # the object is off the table: a set-down may follow
+            else:
                 seen["table"] = max(seen["table"], float(-dist[hit].min()))
                 f = 0.0
                 for i in np.nonzero(hit)[0]:
                     mujoco.mj_contactForce(self.model, self.data, int(i), f6)
                     f += float(f6[0])
                 seen["force"] = max(seen["force"], f)
+                if seen["down"] and seen["air"]:
+                    seen["sd_N"] = max(seen["sd_N"], f)
+                    seen["sd_m"] = max(seen["sd_m"], float(-dist[hit].min()))
 
+    def phase(orig_step):
+        def wrapped(run, *args):  # (run, [traj,] i, step, unconverged[, down]), any version
+            i = next(a for a in args if isinstance(a, int))
+            st = plan.steps[i]
+            nxt = plan.steps[i + 1].kind if i + 1 < len(plan.steps) else ""
+            seen["down"] = st.kind == "release" or (st.kind == "move" and nxt == "release")
+            seen["air"] = seen["air"] and st.kind == "release"  # a move starts on the table
+            return orig_step(run, *args)
+
+        return wrapped
+
+    steppers = {k: getattr(execution, k) for k in ("_do_step", "_follow_step")}
     execution._Runner.step = step
+    for k, f in steppers.items():
+        setattr(execution, k, phase(f))
     try:
         traj = None
         if timed:  # the plan's jerk-limited trajectory (mjx-reorient execute --timed)
@@ -162,7 +194,9 @@ def _execute(plan, problem, cfg, timed=False):
         res = execution.execute_plan(plan, problem, cfg, trajectory=traj)
     finally:
         execution._Runner.step = orig
-    return res, seen["slip"], seen["table"], seen["force"]
+        for k, f in steppers.items():
+            setattr(execution, k, f)
+    return res, seen["slip"], seen["table"], seen["force"], seen["sd_N"], seen["sd_m"]
 
 
 def cmd_exec(args) -> int:
@@ -186,7 +220,7 @@ def cmd_exec(args) -> int:
             continue
         if plan.status != "solved" or not check_plan(plan, problem).ok:
             continue
-        res, slip, table, force = _execute(plan, problem, cfg, args.timed)
+        res, slip, table, force, sd_force, sd_depth = _execute(plan, problem, cfg, args.timed)
         stops = getattr(res, "set_down_stops", None)  # the guarded set-down (session 7 on)
         ev = _events(res)
         row = dict(
@@ -197,6 +231,8 @@ def cmd_exec(args) -> int:
             max_slip_mm=round(slip * 1000, 2),
             max_table_mm=round(table * 1000, 2),
             max_table_N=round(force, 1),
+            setdown_N=round(sd_force, 1),
+            setdown_mm=round(sd_depth * 1000, 2),
             set_downs="" if stops is None else f"{len(stops)} stopped",
             pos_err_mm=round(res.pos_err * 1000, 2),
             rot_err_deg=round(float(res.rot_err) * 57.29578, 2),

@@ -46,7 +46,7 @@ def test_guarded_set_down_stops_on_the_table(low_in_hand):
     assert depth < 1.5e-3, depth
     assert slip < 1e-3, slip
     (stop,) = res.set_down_stops  # one set-down, stopped by the table's force
-    assert 10.0 < stop["force"] < 60.0, stop
+    assert 20.0 < stop["force"] < 60.0, stop
     # the box stopped about LOW before the plan's last waypoint, at its resting height
     assert abs(stop["z"] - problem.goal_pose[2]) < 1.5e-3, stop
 

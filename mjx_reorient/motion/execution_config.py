@@ -57,13 +57,15 @@ class ExecConfig:
     """The fingers have stopped when both are slower than this, in [m/s], for ``stop_time``."""
     stop_time: float = 0.05
     """How long in [s] the fingers must be still to count as stopped."""
-    set_down_force: float | None = 10.0
+    set_down_force: float | None = 20.0
     """Guarded set-down (:mod:`~mjx_reorient.motion.execution_setdown`): a move that ends in a
     release stops where the table's normal force on the held object first exceeds this, in [N]
     (armed once the object is lifted 5 mm and within ``lift_radius`` of the plan's next
     placement), and the arm holds there through the release, as a robot watching its wrist force
-    sets down. None: the move runs to its last waypoint whatever the force (a bottle sitting
-    1.3 mm low in the hand was then pressed 125 N, 3.2 mm into the table)."""
+    sets down (20 N: the order of the Panda's default contact thresholds; on novel_dev 5 N tipped
+    a marginal goal over, 10 N did so on a timed trajectory). None: the move runs to its last
+    waypoint whatever the force (a bottle sitting 1.3 mm low in the hand was then pressed 136 N,
+    3.3 mm into the table)."""
     release_time: float = 0.4
     """Time in [s] the fingers get to open at a release before the next step."""
     start_settle: float = 0.2
