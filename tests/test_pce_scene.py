@@ -126,30 +126,73 @@ def test_scene_pce_learns_both_heads_and_its_solver_output_is_consistent(trained
     )
 
 
+def _reference_parts(net, w, x):
+    """Standardise, clip to +-zclip, the plain MLPs (two, or a shared trunk and two outputs) in
+    float64, calibrated sigmoid and destandardised cost."""
+    mu, sd = w["pce/norm/x_mean"].astype(np.float64), w["pce/norm/x_std"].astype(np.float64)
+    h0 = np.clip((x - mu) / sd, -net["zclip"], net["zclip"])
+    n_hidden = len(net["hidden"])
+    out = {}
+    for head in ("feas", "cost"):
+        if net.get("trunk"):
+            names = [f"pce/trunk/Dense_{i}" for i in range(n_hidden)] + [f"pce/{head}/Dense_0"]
+        else:
+            names = [f"pce/{head}/Dense_{i}" for i in range(n_hidden + 1)]
+        h = h0
+        for i, name in enumerate(names):
+            h = h @ w[f"{name}/kernel"].astype(np.float64) + w[f"{name}/bias"]
+            h = np.maximum(h, 0.0) if i < n_hidden else h
+        out[head] = h[:, 0]
+    p = 1.0 / (1.0 + np.exp(-np.clip(out["feas"] / net["temperature"], -30, 30)))
+    c = out["cost"] * float(w["pce/norm/c_std"]) + float(w["pce/norm/c_mean"])
+    return p, np.clip(c, 0.0, net["fail_cost"] - 1.0)
+
+
 def test_numpy_forward_matches_a_plain_float64_reference_where_inputs_are_clipped(trained):
     """The fast forward (clip in raw units, standardisation folded into the first layers) is the
-    network as trained: standardise, clip to +-zclip, two plain MLPs, calibrated sigmoid."""
+    network as trained."""
     _, pce = trained
     net, w = pce.network, pce.weights
     x = synthetic(400, 4).x * 3.0  # many inputs beyond 4 standard deviations
-    mu, sd = w["pce/norm/x_mean"].astype(np.float64), w["pce/norm/x_std"].astype(np.float64)
-    z = (x - mu) / sd
+    z = (x - w["pce/norm/x_mean"]) / w["pce/norm/x_std"]
     assert net["zclip"] > 0 and (np.abs(z) > net["zclip"]).any(1).mean() > 0.5
-    h0 = np.clip(z, -net["zclip"], net["zclip"])
-    out = {}
-    for head in ("feas", "cost"):
-        h = h0
-        for i in range(len(net["hidden"]) + 1):
-            h = h @ w[f"pce/{head}/Dense_{i}/kernel"].astype(np.float64)
-            h = h + w[f"pce/{head}/Dense_{i}/bias"]
-            h = np.maximum(h, 0.0) if i < len(net["hidden"]) else h
-        out[head] = h[:, 0]
-    p_ref = 1.0 / (1.0 + np.exp(-np.clip(out["feas"] / net["temperature"], -30, 30)))
-    c_ref = out["cost"] * float(w["pce/norm/c_std"]) + float(w["pce/norm/c_mean"])
-    c_ref = np.clip(c_ref, 0.0, net["fail_cost"] - 1.0)
+    p_ref, c_ref = _reference_parts(net, w, x)
     p, c = pce.forward().parts(x)
     np.testing.assert_allclose(p, p_ref, atol=2e-5)
     np.testing.assert_allclose(c, c_ref, rtol=1e-4, atol=1e-3)
+
+
+def test_a_shared_trunk_learns_exports_and_loads(tmp_path):
+    from mjx_reorient.learn.export import unflatten, write_model
+    from mjx_reorient.learn.infer import load_model
+    from mjx_reorient.learn.pce_scene import train_scene_pce
+    from mjx_reorient.learn.pce_scene_numpy import scene_weight_shapes
+
+    tr, te = synthetic(3000, 0), synthetic(1500, 1)
+    cfg = ScenePCEConfig(hidden=(64, 32), trunk=True, epochs=40, batch=128, lr=3e-3, min_steps=800)
+    pce = train_scene_pce(cfg, tr.x, tr.cost, tr.success, tr.scene_id, seed=0)
+    assert pce.network["trunk"] is True
+    shapes = {k: v.shape for k, v in pce.weights.items()}
+    assert shapes == scene_weight_shapes(pce.network)
+    assert shapes["pce/trunk/Dense_1/kernel"] == (64, 32) and shapes["pce/feas/Dense_0/kernel"] == (
+        32,
+        1,
+    )
+    p, c = pce.forward().parts(te.x)
+    assert (((p >= pce.network["p_threshold"]) == te.success).mean()) > 0.9
+    ok = te.success
+    assert (
+        np.abs(c[ok] - te.cost[ok]).mean()
+        < 0.6 * np.abs(np.median(tr.cost[tr.success]) - te.cost[ok]).mean()
+    )
+    p_ref, c_ref = _reference_parts(pce.network, pce.weights, te.x * 3.0)
+    p3, c3 = pce.forward().parts(te.x * 3.0)
+    np.testing.assert_allclose(p3, p_ref, atol=2e-5)
+    np.testing.assert_allclose(c3, c_ref, rtol=1e-4, atol=1e-3)
+    write_model(tmp_path / "m", unflatten(pce.weights, "pce"), pce.network)
+    np.testing.assert_allclose(
+        load_model(tmp_path / "m").pce(te.x), pce(te.x), rtol=1e-5, atol=1e-5
+    )
 
 
 def test_export_and_load_give_the_same_predictions(trained, tmp_path):

@@ -259,6 +259,9 @@ class ScenePCEConfig:
 
     hidden: tuple[int, ...] = (256, 128)
     """Widths of the hidden layers of each head (ReLU)."""
+    trunk: bool = False
+    """The two heads share the hidden layers (``hidden``), each head one linear output on top:
+    about half the work per prediction of two heads of the same widths."""
     lr: float = 2e-3
     """AdamW learning rate."""
     weight_decay: float = 1e-3

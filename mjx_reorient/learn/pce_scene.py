@@ -10,6 +10,9 @@ standardised with the training rows' statistics. Two MLPs of the same shape:
   the calibrated probability chosen there for accuracy;
 * **cost**: the standardised cost ``m`` of segments that planned (MSE on feasible rows only).
 
+Either two MLPs or (``ScenePCEConfig.trunk``) one trunk of hidden layers shared by both, each head
+one linear output on it.
+
 AdamW, minibatches, the parameters of the best validation loss kept. The numpy forward the
 solver uses is :mod:`mjx_reorient.learn.pce_scene_numpy`; this module is training only (JAX).
 """
@@ -112,28 +115,39 @@ def train_scene_pce(cfg: ScenePCEConfig, x, cost, success, scene_id, seed: int) 
 
     class MLP(nn.Module):
         hidden: tuple
+        outputs: int = 1
 
         @nn.compact
         def __call__(self, h):
             for w in self.hidden:
                 h = nn.relu(nn.Dense(int(w))(h))
-            return nn.Dense(1)(h)[..., 0]
+            return nn.Dense(self.outputs)(h)
 
-    net = MLP(tuple(cfg.hidden))
     key = jax.random.key(seed)
     kf, kc, kr = jax.random.split(key, 3)
-    params = {
-        "feas": net.init(kf, jnp.zeros((1, x.shape[1])))["params"],
-        "cost": net.init(kc, jnp.zeros((1, x.shape[1])))["params"],
-    }
+    x0 = jnp.zeros((1, x.shape[1]))
+    if cfg.trunk:  # shared hidden layers, outputs (logit, standardised cost)
+        net = MLP(tuple(cfg.hidden), 2)
+        params = {"trunk": net.init(kf, x0)["params"]}
+
+        def heads(p, xb):
+            out = net.apply({"params": p["trunk"]}, xb)
+            return out[..., 0], out[..., 1]
+    else:
+        net = MLP(tuple(cfg.hidden))
+        params = {"feas": net.init(kf, x0)["params"], "cost": net.init(kc, x0)["params"]}
+
+        def heads(p, xb):
+            z = net.apply({"params": p["feas"]}, xb)[..., 0]
+            return z, net.apply({"params": p["cost"]}, xb)[..., 0]
+
     opt = optax.adamw(cfg.lr, weight_decay=cfg.weight_decay)
     opt_state = opt.init(params)
     pos_w = 1.0
 
     def losses(p, xb, yb, cb):
-        z = net.apply({"params": p["feas"]}, xb)
+        z, c = heads(p, xb)
         bce = jnp.mean(pos_w * (jnp.logaddexp(0.0, z) - yb * z))
-        c = net.apply({"params": p["cost"]}, xb)
         mse = jnp.sum(yb * (c - cb) ** 2) / jnp.maximum(jnp.sum(yb), 1.0)
         return bce, mse
 
@@ -169,17 +183,29 @@ def train_scene_pce(cfg: ScenePCEConfig, x, cost, success, scene_id, seed: int) 
         hist.append(v)
         if v < best:
             best, best_p, best_ep = v, params, ep + 1
-    logit_v = np.asarray(net.apply({"params": best_p["feas"]}, XV))
+    logit_v = np.asarray(heads(best_p, XV)[0])
     temp = _fit_temperature(logit_v, y[va].astype(float))
     p_v = 1.0 / (1.0 + np.exp(-np.clip(logit_v / temp, -30, 30)))
     grid = np.arange(0.2, 0.801, 0.02)
     acc = [((p_v >= g) == y[va]).mean() for g in grid]
     p_thr = float(grid[int(np.argmax(np.asarray(acc) - 1e-9 * np.abs(grid - 0.5)))])
     weights = {}
-    for head in ("feas", "cost"):
-        for layer, d in best_p[head].items():
+    if cfg.trunk:  # hidden layers under pce/trunk/, the two output columns as one layer per head
+        n_hidden = len(cfg.hidden)
+        for layer, d in best_p["trunk"].items():
+            i = int(layer.split("_")[1])
             for name, arr in d.items():
-                weights[f"pce/{head}/{layer}/{name}"] = np.asarray(arr, np.float32)
+                arr = np.asarray(arr, np.float32)
+                if i < n_hidden:
+                    weights[f"pce/trunk/{layer}/{name}"] = arr
+                else:
+                    for col, head in enumerate(("feas", "cost")):
+                        weights[f"pce/{head}/Dense_0/{name}"] = arr[..., col : col + 1].copy()
+    else:
+        for head in ("feas", "cost"):
+            for layer, d in best_p[head].items():
+                for name, arr in d.items():
+                    weights[f"pce/{head}/{layer}/{name}"] = np.asarray(arr, np.float32)
     weights.update(
         {
             "pce/norm/x_mean": mu.astype(np.float32),
@@ -194,6 +220,7 @@ def train_scene_pce(cfg: ScenePCEConfig, x, cost, success, scene_id, seed: int) 
         "encoding": "euler",
         "in_dim": int(x.shape[1]),
         "hidden": [int(h) for h in cfg.hidden],
+        "trunk": bool(cfg.trunk),
         "activation": "relu",
         "temperature": temp,
         "p_threshold": p_thr,

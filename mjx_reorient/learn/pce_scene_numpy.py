@@ -9,7 +9,9 @@ validation split), ``p_threshold`` (feasible when the calibrated probability is 
 which for this network is the same decision as ``p >= p_threshold``).
 
 Weights: ``pce/feas/Dense_i/{kernel,bias}`` (logit of feasibility), ``pce/cost/Dense_i/...``
-(standardised cost of a feasible segment), ``pce/norm/x_mean``, ``x_std`` (inputs),
+(standardised cost of a feasible segment); with ``trunk: true`` the hidden layers are shared,
+``pce/trunk/Dense_i/...``, and each head is its output layer ``pce/<head>/Dense_0/...``;
+``pce/norm/x_mean``, ``x_std`` (inputs),
 ``pce/norm/c_mean``, ``c_std`` (feasible costs).
 
 ``m_hat = p * c + (1 - p) * fail_cost`` (the expected cost) where ``p >= p_threshold``, else
@@ -39,10 +41,18 @@ def scene_weight_shapes(net: dict) -> dict[str, tuple[int, ...]]:
     """Names and shapes of the scene PCE's arrays for network config ``net``."""
     dims = _dims(net)
     out: dict[str, tuple[int, ...]] = {}
-    for head in ("feas", "cost"):
-        for i in range(len(dims) - 1):
-            out[f"pce/{head}/Dense_{i}/kernel"] = (dims[i], dims[i + 1])
-            out[f"pce/{head}/Dense_{i}/bias"] = (dims[i + 1],)
+    if net.get("trunk"):  # shared hidden layers, one linear output layer per head
+        for i in range(len(dims) - 2):
+            out[f"pce/trunk/Dense_{i}/kernel"] = (dims[i], dims[i + 1])
+            out[f"pce/trunk/Dense_{i}/bias"] = (dims[i + 1],)
+        for head in ("feas", "cost"):
+            out[f"pce/{head}/Dense_0/kernel"] = (dims[-2], 1)
+            out[f"pce/{head}/Dense_0/bias"] = (1,)
+    else:
+        for head in ("feas", "cost"):
+            for i in range(len(dims) - 1):
+                out[f"pce/{head}/Dense_{i}/kernel"] = (dims[i], dims[i + 1])
+                out[f"pce/{head}/Dense_{i}/bias"] = (dims[i + 1],)
     d = dims[0]
     out.update(
         {
@@ -75,9 +85,16 @@ class ScenePCEForward:
         # clip runs on the raw inputs, the standardisation is folded into the first layers
         self.lo = (mu - self.zclip * sd).astype(np.float32)
         self.hi = (mu + self.zclip * sd).astype(np.float32)
+        trunk = bool(net.get("trunk"))
         for head in ("feas", "cost"):
-            ks = [w[f"pce/{head}/Dense_{i}/kernel"].astype(np.float64) for i in range(n_layers)]
-            bs = [w[f"pce/{head}/Dense_{i}/bias"].astype(np.float64) for i in range(n_layers)]
+            if trunk:  # the trunk's layers, then this head's output layer
+                names = [f"pce/trunk/Dense_{i}" for i in range(n_layers - 1)] + [
+                    f"pce/{head}/Dense_0"
+                ]
+            else:
+                names = [f"pce/{head}/Dense_{i}" for i in range(n_layers)]
+            ks = [w[f"{n}/kernel"].astype(np.float64) for n in names]
+            bs = [w[f"{n}/bias"].astype(np.float64) for n in names]
             bs[0] = bs[0] - (mu / sd) @ ks[0]
             ks[0] = ks[0] / sd[:, None]
             if head == "cost":
@@ -89,6 +106,15 @@ class ScenePCEForward:
             self.heads[head] = (
                 [np.ascontiguousarray(k, np.float32) for k in ks],
                 [np.ascontiguousarray(b, np.float32) for b in bs],
+            )
+        self.trunk = None
+        if trunk:  # the shared layers once, both output columns in one GEMM
+            (kf, bf), (kc, bc) = self.heads["feas"], self.heads["cost"]
+            self.trunk = (
+                kf[:-1],
+                bf[:-1],
+                np.ascontiguousarray(np.concatenate([kf[-1], kc[-1]], 1)),
+                np.concatenate([bf[-1], bc[-1]]),
             )
         self.in_dim = int(net["in_dim"])
         self.p_threshold = float(net.get("p_threshold", 0.5))
@@ -113,10 +139,19 @@ class ScenePCEForward:
     def _parts(self, h: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         if self.zclip:  # standardised inputs clipped: no extrapolation far outside training
             h = np.minimum(np.maximum(h, self.lo), self.hi)  # faster than np.clip with arrays
-        z = np.clip(self._mlp("feas", h), -30.0, 30.0)
-        p = 1.0 / (1.0 + np.exp(-z))
-        c = np.clip(self._mlp("cost", h), 0.0, self.fail_cost - 1.0)
-        return p, c
+        if self.trunk is not None:
+            ks, bs, k_out, b_out = self.trunk
+            for k, b in zip(ks, bs, strict=True):
+                h = h @ k
+                h += b
+                h = _relu(h)
+            h = h @ k_out
+            h += b_out
+            z, c = h[:, 0], h[:, 1]
+        else:
+            z, c = self._mlp("feas", h), self._mlp("cost", h)
+        p = 1.0 / (1.0 + np.exp(-np.clip(z, -30.0, 30.0)))
+        return p, np.clip(c, 0.0, self.fail_cost - 1.0)
 
     def __call__(self, x: np.ndarray) -> np.ndarray:
         p, c = self.parts(x)
