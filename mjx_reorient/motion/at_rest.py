@@ -111,7 +111,7 @@ def _model(obj) -> mujoco.MjModel:
     return spec.compile()
 
 
-def _key(obj, rel_pose: np.ndarray, max_time: float, still_time: float) -> str:
+def _key(obj, rel_pose: np.ndarray, max_time: float, still_time: float, min_time: float) -> str:
     h = hashlib.sha256()
     h.update(f"rest/{VERSION}/{_scene_options()}/{_EXEC.noslip_iterations}".encode())
     for hull in obj.hulls:
@@ -120,7 +120,7 @@ def _key(obj, rel_pose: np.ndarray, max_time: float, still_time: float) -> str:
     h.update(np.asarray([obj.mass, *np.asarray(obj.com).ravel()], np.float64).tobytes())
     h.update(np.asarray(obj.inertia, np.float64).tobytes())
     h.update((np.round(rel_pose, 9) + 0.0).astype(np.float64).tobytes())  # no -0.0
-    h.update(np.asarray([max_time, still_time], np.float64).tobytes())
+    h.update(np.asarray([max_time, still_time, min_time], np.float64).tobytes())
     return h.hexdigest()
 
 
@@ -147,7 +147,7 @@ def settle(
     yaw = float(np.arctan2(ax[1], ax[0]))
     rz = np.array([[np.cos(yaw), -np.sin(yaw), 0.0], [np.sin(yaw), np.cos(yaw), 0.0], [0, 0, 1.0]])
     rel = np.concatenate([[0.0, 0.0, p[2] - table_height], matrix_to_quat(rz.T @ r)])
-    key = _key(obj, rel, max_time, still_time)
+    key = _key(obj, rel, max_time, still_time, min_time)
     hit = _MEMO.get(key)
     if hit is None:
         path = cache_dir() / "rest" / f"{key}.npz"
