@@ -38,11 +38,11 @@ for d in sys.argv[1:]:
             tm[k].append(time.perf_counter() - t)
             res[k].append((math.degrees(r.rot_drift), r.pos_drift * 1e3, r.at_rest()))
 for k in variants:
-    diff = max(abs(a[0] - b[0]) for a, b in zip(res[k], res["default"]))
-    flips = [n for n, a, b in zip(names, res[k], res["default"]) if a[2] != b[2]]
+    diff = max(abs(a[0] - b[0]) for a, b in zip(res[k], res["default"], strict=True))
+    flips = [n for n, a, b in zip(names, res[k], res["default"], strict=True) if a[2] != b[2]]
     print(
         k,
         f"median {statistics.median(tm[k]) * 1e3:.1f} ms p90 {statistics.quantiles(tm[k], n=10)[-1] * 1e3:.1f}",
         f"max |d rot| {diff:.2f} deg flips {flips}",
     )
-print("refused", [n for n, a in zip(names, res["default"]) if not a[2]])
+print("refused", [n for n, a in zip(names, res["default"], strict=True) if not a[2]])
