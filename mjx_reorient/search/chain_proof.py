@@ -100,6 +100,6 @@ def no_chain(obj, table_h, masks_of, n_grasps, bases, s_mask, g_mask, max_depth)
         return (
             "chain_too_long",
             "the shortest chain of resting poses sharing grasps between start and goal has "
-            f"{d} intermediate poses, more than max_depth = {max_depth}",
+            f"{d} intermediate poses, more than the {max_depth} the solver builds (long_depth)",
         )
     return None
