@@ -26,6 +26,7 @@ from dataclasses import dataclass
 
 import mujoco
 import numpy as np
+from scipy.spatial import ConvexHull, QhullError
 
 from mjx_reorient.diskcache import cache_dir, read_npz, write_npz
 from mjx_reorient.geometry import check_pose, matrix_to_quat, quat_to_matrix, rotation_angle
@@ -33,7 +34,7 @@ from mjx_reorient.motion.execution_config import ExecConfig
 from mjx_reorient.world import robot
 from mjx_reorient.world.objects import add_object_to_spec
 
-__all__ = ["RestResult", "TOL", "VERSION", "settle"]
+__all__ = ["RestResult", "STATIC_MARGIN", "TOL", "VERSION", "settle", "static_margin"]
 
 VERSION = 1
 """Part of the cache key: bump when the simulation changes."""
@@ -41,6 +42,15 @@ VERSION = 1
 _EXEC = ExecConfig()
 TOL = (_EXEC.pos_tol, _EXEC.rot_tol)
 """[m], [rad]: within these of the pose the object counts at rest (``execute``'s goal test)."""
+
+SUPPORT_BAND = 1e-3
+"""[m] collision-piece vertices this close to the lowest one make the support polygon."""
+
+STATIC_MARGIN = 8e-3
+"""[m] a pose on the table whose centre of mass lies at least this far inside its support polygon
+is at rest without simulating (:func:`static_margin`). On the 186 start and goal poses of
+novel_dev and novel_dev2 every pose the simulation moves by more than 2 mm or 3 deg has a margin
+below 4.2 mm; 96 of them are at or above 8 mm."""
 
 
 @dataclass(frozen=True)
@@ -58,7 +68,10 @@ class RestResult:
     still: bool
     """It came to rest before ``max_time`` (else ``settled`` is where it was then)."""
     sim_time: float
-    """[s] simulated."""
+    """[s] simulated (0 when decided statically)."""
+    method: str = "simulated"
+    """``"simulated"``, or ``"static"``: the centre of mass lies :data:`STATIC_MARGIN` or more
+    inside the support polygon, so the object stays (no drift is reported)."""
 
     def at_rest(self, pos_tol: float = TOL[0], rot_tol: float = TOL[1]) -> bool:
         """It stays within ``pos_tol`` [m] / ``rot_tol`` [rad] of the pose (default: the
@@ -76,6 +89,7 @@ class RestResult:
             "pos_drift_mm": round(self.pos_drift * 1e3, 2),
             "rot_drift_deg": round(math.degrees(self.rot_drift), 2),
             "still": bool(self.still),
+            "method": self.method,
             "settled_pose": [float(v) for v in self.settled],
         }
 
@@ -134,12 +148,17 @@ def settle(
     max_time: float = 2.0,
     still_time: float = 0.1,
     min_time: float = 0.3,
+    static: bool = True,
 ) -> RestResult:
     """Release ``obj`` at ``pose`` (7,) at rest on a table top at ``table_height`` and simulate
     until it is still: linear speed below 2 mm/s and angular below 0.02 rad/s for ``still_time``
     [s], after at least ``min_time`` [s]; at most ``max_time`` [s]. Cached (module docstring).
+    With ``static``, a pose whose :func:`static_margin` is at least :data:`STATIC_MARGIN` is at
+    rest without a simulation (``method == "static"``).
     """
     p = check_pose(pose, "pose")
+    if static and static_margin(obj, p, table_height) >= STATIC_MARGIN:
+        return RestResult(p, p.copy(), 0.0, 0.0, True, 0.0, method="static")
     r = quat_to_matrix(p[3:] / np.linalg.norm(p[3:]))
     # Yaw and x-y do not change the dynamics: settle at a canonical yaw (the most horizontal
     # body axis along +x; the axes' heights do not depend on yaw) at the origin, turn it back.
@@ -174,6 +193,30 @@ def settle(
         still=still,
         sim_time=sim_time,
     )
+
+
+def static_margin(obj, pose, table_height: float) -> float:
+    """[m] how far inside its support polygon the object's centre of mass lies at ``pose``.
+
+    The support polygon is the convex hull, in x-y, of the collision pieces' vertices within
+    :data:`SUPPORT_BAND` of the lowest one (MuJoCo collides the pieces); the margin is the
+    distance of the centre of mass's vertical projection from the polygon's nearest edge,
+    negative outside. ``-inf`` when the lowest vertex is not on the table top (within the band)
+    or the support spans no area (an edge, a point, a rolling side).
+    """
+    p = np.asarray(pose, float)
+    r = quat_to_matrix(p[3:] / np.linalg.norm(p[3:]))
+    v = np.concatenate([np.asarray(h.vertices, float) for h in obj.hulls]) @ r.T + p[:3]
+    low = float(v[:, 2].min())
+    if abs(low - table_height) > SUPPORT_BAND:
+        return -math.inf
+    base = v[v[:, 2] < low + SUPPORT_BAND, :2]
+    try:
+        eq = ConvexHull(base).equations  # (F, 3): n . x + d <= 0 inside, |n| = 1
+    except (QhullError, ValueError):
+        return -math.inf
+    c = (r @ np.asarray(obj.com, float) + p[:3])[:2]
+    return float(-(eq[:, :2] @ c + eq[:, 2]).max())
 
 
 def _simulate(obj, rel, max_time, still_time, min_time) -> tuple[np.ndarray, bool, float]:
