@@ -4,6 +4,9 @@
 #
 #   experiments/rebuild_default_model.sh                 # everything (hours on a 2-core CPU)
 #   BATCHES="0 1 2 5 7" STAGES=1 SEED=1 experiments/rebuild_default_model.sh   # the shipped PCE
+#   STAGES=1 RUN=s7_t128_32_s1_L10 MODEL=out/pce_small/model BASE=models/default \
+#     TRAIN_ARGS="--scene-pce.hidden 128 32 --scene-pce.trunk" experiments/rebuild_default_model.sh
+#                                  # session 7's proposal: a shared [128, 32] trunk on all 10 batches
 #
 # Training labels: batch b = 30 scenes (sample_problem seeds 1000+30b .. 1029+30b) of training
 # objects, 4,096 segments, dataset seed 150+10b. Held-out labels (the gate and the reported
@@ -17,6 +20,8 @@ STAGES=${STAGES:-"1 2 3"}
 RUN=${RUN:-default-rebuild}
 MODEL=${MODEL:-models/default}
 SEED=${SEED:-1}
+BASE=${BASE:-$MODEL}  # the model whose RPP (and README) the new PCE is merged with
+TRAIN_ARGS=${TRAIN_ARGS:-}  # more train options, e.g. "--scene-pce.hidden 128 32 --scene-pce.trunk"
 mkdir -p "$OUT"
 $MJX labels --n 0 --n-test 3000 --seed 151 --scenes 9000..9059 --objects test --backend cpu \
   --chunk-size 1024 --out "$OUT/labels_unseen" --no-progress
@@ -30,10 +35,10 @@ done
 labels=$(IFS=,; echo "${dirs[*]}")
 # shellcheck disable=SC2086
 $MJX train --preset small --labels-dir "$labels" --unseen-dir "$OUT/labels_unseen" \
-  --name "$RUN" --seed "$SEED" --stages $STAGES
+  --name "$RUN" --seed "$SEED" --stages $STAGES $TRAIN_ARGS
 # The PCE into $MODEL (its README kept; an RPP of this run, if any, comes with it).
 if [ -d "runs/$RUN/model" ]; then
-  .venv/bin/python -c "from mjx_reorient.learn.export import merge_pce; merge_pce('runs/$RUN', '$MODEL', '$MODEL')"
+  .venv/bin/python -c "from mjx_reorient.learn.export import merge_pce; merge_pce('runs/$RUN', '$BASE', '$MODEL')"
 else
   echo "rebuild_default_model: runs/$RUN has no exported model (its PCE was rejected by the gate)" >&2
   exit 1
