@@ -43,12 +43,12 @@ demo: install
 # The default is the shipped model's pipeline at a small scale: solver-domain labels (the segments
 # the solver plans) of 24 scenes of training objects, and, for the gate, of 8 scenes of held-out
 # objects (other seeds); each made on demand (labels are resumable; minutes on an idle 2-core CPU).
-# `make default-model` rebuilds the scene PCE (models/scene_pce; not the default, see its README) at full scale (experiments/rebuild_default_model.sh).
+# `make default-model` rebuilds the shipped model (models/default: the scene PCE, a shared [128, 32] trunk) at full scale from nothing (experiments/rebuild_default_model.sh).
 LABELS ?= out/labels_small
 UNSEEN ?= out/labels_small_unseen
 RUN ?= small-$(shell date -u +%Y%m%d-%H%M%S)
 STAGES ?= 1 2 3
-TRAIN_ARGS ?=
+TRAIN_ARGS ?= --scene-pce.hidden 128 32 --scene-pce.trunk
 
 out/labels_small/train.npz: | $(STAMP)
 	$(VENV)/bin/mjx-reorient labels --n 2048 --n-test 256 --seed 0 --scenes 0..23 --objects train --backend cpu --chunk-size 1024 --out out/labels_small --no-progress

@@ -3,10 +3,10 @@
 # I-III, export, copy. Labels are resumable: run it again after an interruption to continue.
 #
 #   experiments/rebuild_default_model.sh                 # everything (hours on a 2-core CPU)
-#   BATCHES="0 1 2 5 7" STAGES=1 SEED=1 experiments/rebuild_default_model.sh   # the shipped PCE
-#   STAGES=1 RUN=s7_t128_32_s1_L10 MODEL=out/pce_small/model BASE=models/default \
-#     TRAIN_ARGS="--scene-pce.hidden 128 32 --scene-pce.trunk" experiments/rebuild_default_model.sh
-#                                  # session 7's proposal: a shared [128, 32] trunk on all 10 batches
+#   STAGES=1 experiments/rebuild_default_model.sh        # the shipped PCE (since 2026-12-21
+#                                  # session 7): a shared [128, 32] trunk on all 10 batches, seed 1
+#   BATCHES="0 1 2 5 7" STAGES=1 MODEL=models/scene_pce TRAIN_ARGS= experiments/rebuild_default_model.sh
+#                                  # the previous default: two [256, 128] heads on 5 batches
 #
 # Training labels: batch b = 30 scenes (sample_problem seeds 1000+30b .. 1029+30b) of training
 # objects, 4,096 segments, dataset seed 150+10b. Held-out labels (the gate and the reported
@@ -21,7 +21,7 @@ RUN=${RUN:-default-rebuild}
 MODEL=${MODEL:-models/default}
 SEED=${SEED:-1}
 BASE=${BASE:-$MODEL}  # the model whose RPP (and README) the new PCE is merged with
-TRAIN_ARGS=${TRAIN_ARGS:-}  # more train options, e.g. "--scene-pce.hidden 128 32 --scene-pce.trunk"
+TRAIN_ARGS=${TRAIN_ARGS-"--scene-pce.hidden 128 32 --scene-pce.trunk"}  # more train options ("" for the [256, 128] heads)
 mkdir -p "$OUT"
 $MJX labels --n 0 --n-test 3000 --seed 151 --scenes 9000..9059 --objects test --backend cpu \
   --chunk-size 1024 --out "$OUT/labels_unseen" --no-progress

@@ -67,10 +67,15 @@ def test_mode_comes_from_config_then_model():
 def test_shipped_default_is_the_scene_pce_from_the_first_plan():
     lazy = get_model(ROOT / "models" / "default")
     scene = get_model(ROOT / "models" / "scene_pce")
+    lazy_mlp = get_model(ROOT / "models" / "scene_lazy_mlp")
     assert lazy_pce.pce_from(SolverConfig(), lazy) == "first_plan"
     assert lazy_pce.pce_from(SolverConfig(), scene) == "start"
+    net = lazy.meta["networks"]["pce"]
+    assert net["kind"] == "pce_scene" and net["trunk"] and list(net["hidden"]) == [128, 32]
+    assert lazy.input_dim == scene.input_dim
     x = np.random.default_rng(0).normal(size=(7, lazy.input_dim)).astype(np.float32)
-    assert np.array_equal(lazy.pce(x), scene.pce(x))
+    assert np.array_equal(lazy_mlp.pce(x), scene.pce(x))  # the same [256, 128] weights
+    assert not np.allclose(lazy.pce(x), scene.pce(x))  # the default has its own
 
 
 def test_reprice_replaces_predictions_of_unplanned_rows(problem):
