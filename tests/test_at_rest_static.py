@@ -20,6 +20,20 @@ def _box(tmp_path, ext):
     return load_mesh_object(str(path))
 
 
+def _on_edge(tilt_deg: float) -> list[float]:
+    """The 6 x 4 x 3 cm box tilted about x, its lowest edge on the table."""
+    t = math.radians(tilt_deg)
+    return [
+        0.5,
+        0.1,
+        0.02 * math.sin(t) + 0.015 * math.cos(t),
+        math.cos(t / 2),
+        math.sin(t / 2),
+        0,
+        0,
+    ]
+
+
 @pytest.fixture(autouse=True)
 def _cache(tmp_path, monkeypatch):
     monkeypatch.setenv("MJX_REORIENT_CACHE", str(tmp_path / "cache"))
@@ -32,16 +46,7 @@ def test_margin_of_a_box_on_its_face_is_half_its_short_side(tmp_path):
     assert at_rest.static_margin(obj, flat, 0.0) == pytest.approx(0.02, abs=1e-6)
     floating = [0.5, 0.1, 0.02, 1.0, 0.0, 0.0, 0.0]
     assert at_rest.static_margin(obj, floating, 0.0) == -math.inf
-    t = math.radians(30.0)  # on an edge: the support is a line
-    edge = [
-        0.5,
-        0.1,
-        0.02 * math.sin(t) + 0.015 * math.cos(t),
-        math.cos(t / 2),
-        math.sin(t / 2),
-        0,
-        0,
-    ]
+    edge = _on_edge(30.0)  # the support is a line
     assert at_rest.static_margin(obj, edge, 0.0) == -math.inf
 
 
@@ -68,15 +73,6 @@ def test_narrow_and_tipping_supports_are_simulated(tmp_path, monkeypatch):
     r = at_rest.settle(tall, [0.5, 0.0, 0.05, 1.0, 0.0, 0.0, 0.0], 0.0)
     assert r.method == "simulated" and len(calls) == 1
     box = _box(tmp_path, (0.06, 0.04, 0.03))
-    t = math.radians(30.0)
-    edge = [
-        0.5,
-        0.1,
-        0.02 * math.sin(t) + 0.015 * math.cos(t),
-        math.cos(t / 2),
-        math.sin(t / 2),
-        0,
-        0,
-    ]
+    edge = _on_edge(30.0)
     r = at_rest.settle(box, edge, 0.0)
     assert r.method == "simulated" and not r.at_rest() and len(calls) == 2
