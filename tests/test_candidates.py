@@ -11,7 +11,6 @@ import pytest
 from mjx_reorient.search.candidates import (
     VERDICTS,
     CandidateConfig,
-    GraspCandidates,
     Verdict,
     _chains,
     grasp_candidates,
@@ -88,8 +87,7 @@ def test_chain_search_finds_the_shortest_chain_and_only_through_shared_grasps():
 def test_verdicts_tell_impossible_from_not_found():
     assert no_plan_verdict(None, 0, 5, 0, {}, False, False).code == "no_grasp_at_start"
     assert no_plan_verdict(None, 4, 0, 0, {}, True, False).code == "no_grasp_at_goal"
-    proof = GraspCandidates(np.zeros((0, 7)), [], np.zeros(0), np.zeros(0))
-    proof.verdict = Verdict("no_chain", "none")
+    proof = Verdict("no_chain", "none")
     assert no_plan_verdict(proof, 4, 5, 0, {}, True, False).code == "no_chain"
     assert no_plan_verdict(None, 4, 5, 3, {"x": 3}, True, False).code == "budget_exhausted"
     v = no_plan_verdict(None, 4, 5, 3, {"IK failed": 3}, False, False)

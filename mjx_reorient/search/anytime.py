@@ -47,10 +47,10 @@ from mjx_reorient.motion.rest_contact import clutter_clearance
 from mjx_reorient.motion.sequence import Sequencer
 from mjx_reorient.search import lazy_pce, rest_screen
 from mjx_reorient.search.candidates import CandidateConfig, grasp_candidates
-from mjx_reorient.search.verdicts import Verdict, no_plan_verdict
 from mjx_reorient.search.chains import ChainBook, OutOfTime
 from mjx_reorient.search.model import get_model
 from mjx_reorient.search.solvers import SolverConfig
+from mjx_reorient.search.verdicts import Verdict, no_plan_verdict
 from mjx_reorient.world.placements import candidate_poses
 from mjx_reorient.world.problem import Problem
 
@@ -354,7 +354,7 @@ class Search:
         )
 
     def verdict(self):
-        """Why there is no plan (:func:`~mjx_reorient.search.candidates.no_plan_verdict`)."""
+        """Why there is no plan (:func:`~mjx_reorient.search.verdicts.no_plan_verdict`)."""
         n_s = int(self.table.mask("start", self.problem.start_pose).sum())
         n_g = int(self.table.mask(self.goal_k, self.problem.goal_pose).sum())
         gc = self.grasp_cands
@@ -370,7 +370,7 @@ class Search:
             if dist < 0 and touching is None:
                 touching = (end, dist, item)
         v = no_plan_verdict(
-            gc,
+            gc.verdict if gc is not None else None,
             n_s,
             n_g,
             self.n_planned,

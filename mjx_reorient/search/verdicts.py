@@ -9,10 +9,6 @@ proofs behind the verdicts are :mod:`~mjx_reorient.search.chain_proof` (``no_cha
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import TYPE_CHECKING
-
-if TYPE_CHECKING:
-    from mjx_reorient.search.candidates import GraspCandidates
 
 __all__ = ["VERDICTS", "Verdict", "no_plan_verdict"]
 
@@ -59,7 +55,7 @@ class Verdict:
 
 
 def no_plan_verdict(
-    cands: GraspCandidates | None,
+    proof: Verdict | None,
     n_start: int,
     n_goal: int,
     n_planned: int,
@@ -72,7 +68,8 @@ def no_plan_verdict(
     """The verdict of a search that found no plan (see :data:`VERDICTS`).
 
     Args:
-        cands: the grasp-aware candidates (None with the paper's set: no proof of impossibility
+        proof: the grasp-aware candidates' verdict (``GraspCandidates.verdict``: set when their
+            table test proves there is no plan), or None (none, or the paper's set: no proof
             beyond the ends' grasps).
         n_start, n_goal: grasps with a free hand at the start / the goal.
         n_planned: chains planned for real.
@@ -93,8 +90,8 @@ def no_plan_verdict(
             f"{-dist * 1000:.2f} mm deep; a held object may touch no clutter and the grasp fixes "
             "it where it rests, so no plan can pass check: impossible as posed",
         )
-    if cands is not None and cands.verdict is not None:
-        return cands.verdict
+    if proof is not None:
+        return proof
     if interrupted:
         return Verdict("interrupted", "interrupted before a plan was found")
     if out_of_time:
