@@ -94,6 +94,25 @@ def test_keyboard_interrupt_returns_best_so_far(problem, model):
     assert len(plan.anytime) == 1 and plan.time_s < 30.0
 
 
+def test_interrupt_swallowed_by_a_callback_still_ends_the_search(problem, model):
+    """Ctrl-C that lands in a callback which swallows it (as OMPL's C++ validity-check trampoline
+    does) still ends the search at the next chain (search/interrupt.py)."""
+
+    def interrupt_and_swallow(plan):
+        try:
+            _thread.interrupt_main()
+            time.sleep(0.05)  # the handler runs here and raises
+        except KeyboardInterrupt:
+            pass
+
+    plan = solve_anytime(
+        problem, SolverConfig(budget=30.0), model, on_improvement=interrupt_and_swallow
+    )
+    assert plan.status == "solved"
+    assert plan.stats["interrupted"] is True
+    assert len(plan.anytime) == 1 and plan.time_s < 30.0
+
+
 def test_plan_file_replaced_atomically(tmp_path, problem):
     """A reader polling the file while improvements are written only ever sees whole plans."""
     out = tmp_path / "plan.json"

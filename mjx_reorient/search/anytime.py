@@ -48,6 +48,7 @@ from mjx_reorient.motion.sequence import Sequencer
 from mjx_reorient.search import lazy_pce, rest_screen
 from mjx_reorient.search.candidates import CandidateConfig, grasp_candidates
 from mjx_reorient.search.chains import ChainBook, OutOfTime
+from mjx_reorient.search.interrupt import interrupt_flag
 from mjx_reorient.search.model import get_model
 from mjx_reorient.search.solvers import SolverConfig
 from mjx_reorient.search.verdicts import Verdict, no_plan_verdict
@@ -238,7 +239,10 @@ class Search:
     # ------------------------------------------------------------- planning
 
     def try_chain(self, c: int) -> bool:
-        """Plan chain ``c`` for real; record an improvement. Raises OutOfTime."""
+        """Plan chain ``c`` for real; record an improvement. Raises OutOfTime, and
+        KeyboardInterrupt once a Ctrl-C was seen (:mod:`~mjx_reorient.search.interrupt`)."""
+        if self.interrupted:
+            raise KeyboardInterrupt
         self.tried[c] = True
         if self.config.prefilter and self._screened_out(c):
             return False
@@ -445,6 +449,14 @@ def solve_anytime(
     s = Search(problem, config, model, "anytime", on_improvement)
     pc = config.priority
     lazy = lazy_pce.begin(s)  # pce_from "first_plan": a constant prices until the first plan
+    with interrupt_flag(s):
+        _search(s, pc, lazy)
+    return s.plan()
+
+
+def _search(s: Search, pc, lazy: bool) -> None:
+    """The passes of :func:`solve_anytime` on ``s`` (its module docstring), until no chain is
+    left, the budget ends (``s.out_of_time``) or Ctrl-C (``s.interrupted``)."""
     try:
         fail = pc.fail_threshold
         if fail is None:
@@ -507,4 +519,3 @@ def solve_anytime(
         s.out_of_time = True
     except KeyboardInterrupt:
         s.interrupted = True
-    return s.plan()
