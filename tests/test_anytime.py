@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import _thread
 import json
+import signal
 import threading
 import time
 
@@ -84,7 +85,16 @@ def test_short_budget_is_respected(problem, model):
         assert plan.status in ("solved", "no_solution")
 
 
-def test_keyboard_interrupt_returns_best_so_far(problem, model):
+@pytest.fixture
+def ctrl_c():
+    """Python's own SIGINT handler for the test: a shell that starts the suite in the background
+    hands it SIGINT ignored, and ``_thread.interrupt_main`` then does nothing."""
+    prev = signal.signal(signal.SIGINT, signal.default_int_handler)
+    yield
+    signal.signal(signal.SIGINT, prev)
+
+
+def test_keyboard_interrupt_returns_best_so_far(problem, model, ctrl_c):
     def interrupt(plan):
         _thread.interrupt_main()  # Ctrl-C, delivered in the middle of the search
 
@@ -94,7 +104,7 @@ def test_keyboard_interrupt_returns_best_so_far(problem, model):
     assert len(plan.anytime) == 1 and plan.time_s < 30.0
 
 
-def test_interrupt_swallowed_by_a_callback_still_ends_the_search(problem, model):
+def test_interrupt_swallowed_by_a_callback_still_ends_the_search(problem, model, ctrl_c):
     """Ctrl-C that lands in a callback which swallows it (as OMPL's C++ validity-check trampoline
     does) still ends the search at the next chain (search/interrupt.py)."""
 
