@@ -8,14 +8,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from mjx_reorient.search.candidates import (
-    VERDICTS,
-    CandidateConfig,
-    Verdict,
-    _chains,
-    grasp_candidates,
-    no_plan_verdict,
-)
+from mjx_reorient.search.candidates import CandidateConfig, _chains, grasp_candidates
+from mjx_reorient.search.verdicts import VERDICTS, Verdict, no_plan_verdict
 
 ROOT = Path(__file__).resolve().parents[1]
 BENT = ROOT / "experiments/results/2026-12-15/user_meshes/problems/u04_bent_04.json"

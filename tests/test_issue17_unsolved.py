@@ -8,8 +8,8 @@ from pathlib import Path
 
 import numpy as np
 
-from mjx_reorient.search.candidates import no_plan_verdict
 from mjx_reorient.search.chain_proof import fewest_poses
+from mjx_reorient.search.verdicts import no_plan_verdict
 
 EXT = (0.10, 0.05, 0.022)  # the slab [m]
 

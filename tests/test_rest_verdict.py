@@ -84,9 +84,9 @@ def test_settle_is_cached_by_mesh_and_pose(tmp_path, monkeypatch):
 
 
 def test_goal_not_at_rest_is_refused(tmp_path, monkeypatch):
-    from mjx_reorient.search.candidates import VERDICTS
     from mjx_reorient.search.dispatch import solve
     from mjx_reorient.search.solvers import SolverConfig
+    from mjx_reorient.search.verdicts import VERDICTS
 
     monkeypatch.setenv("MJX_REORIENT_CACHE", str(tmp_path / "cache"))
     p = _problem(tmp_path, _flat(0.5, -0.15), _on_edge(0.5, 0.15, 30.0))

@@ -97,7 +97,7 @@ class RestResult:
 @functools.lru_cache(maxsize=1)
 def _scene_options() -> tuple[float, float, int, int, int]:
     """(timestep, impratio, cone, integrator, solver) of the robot scene's MJCF."""
-    m = robot.load_spec().compile()
+    m = robot.load_model()
     o = m.opt
     return float(o.timestep), float(o.impratio), int(o.cone), int(o.integrator), int(o.solver)
 

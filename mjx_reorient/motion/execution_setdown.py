@@ -11,7 +11,7 @@ torque sensors) and stops the descent once the table carries the object, then op
 has been lifted (``arm_height`` above its height at the move's start) and is within ``radius`` of
 the plan's next placement; then, when the table's normal force on the object (what the wrist
 senses beyond the object's weight) exceeds ``force`` [N], the move stops where the arm is
-(:meth:`hold_q`) and the arm holds that position through the release. Physics is unchanged: the
+(the runner's ``hold_q``) and the arm holds that position through the release. Physics is unchanged: the
 object is still held by friction only and set down by the arm.
 """
 

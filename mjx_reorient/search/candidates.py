@@ -41,16 +41,13 @@ from mjx_reorient.errors import InvalidConfig
 from mjx_reorient.geometry import matrix_to_pose, pose_to_matrix
 from mjx_reorient.motion.prefilter import pose_factor
 from mjx_reorient.search import chain_proof, long_chains
-from mjx_reorient.search.verdicts import VERDICTS, Verdict, no_plan_verdict
+from mjx_reorient.search.verdicts import Verdict
 from mjx_reorient.world.placements import resting_height, resting_orientations
 
 __all__ = [
     "CandidateConfig",
     "GraspCandidates",
-    "Verdict",
-    "VERDICTS",
     "grasp_candidates",
-    "no_plan_verdict",
 ]
 
 FAR = 1.0e3
@@ -266,27 +263,11 @@ def _place(problem, table, rot, h, sides, positions, cfg, boxes) -> list[tuple[f
 def _chains(ns, ng, share, max_depth: int, limit: int) -> list[tuple[tuple[int, ...], int]]:
     """Base paths ``(b_1 .. b_d)``, d = 2..max_depth, whose every edge shares a grasp, shortest
     first, then by their narrowest edge (widest first): [(path, narrowest count)]."""
-    out = []
-    idx = np.arange(len(ns))
     for depth in range(2, max_depth + 1):
-        found = []
-        if depth == 2:
-            for a in idx[ns > 0]:
-                for b in idx[(ng > 0) & (share[a] > 0)]:
-                    if a != b:
-                        found.append(((int(a), int(b)), int(min(ns[a], share[a, b], ng[b]))))
-        else:
-            for a in idx[ns > 0]:
-                for c in idx[share[a] > 0]:
-                    for b in idx[(ng > 0) & (share[c] > 0)]:
-                        if len({a, b, c}) == 3:
-                            w = min(ns[a], share[a, c], share[c, b], ng[b])
-                            found.append(((int(a), int(c), int(b)), int(w)))
-        found.sort(key=lambda pw: -pw[1])
-        out += found[: limit - len(out)]
-        if out:
-            break  # the shortest chains that exist
-    return out
+        found = long_chains.paths(ns, ng, share, depth, limit, cap=None)
+        if found:
+            return found  # the shortest chains that exist
+    return []
 
 
 def grasp_candidates(

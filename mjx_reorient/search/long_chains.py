@@ -19,7 +19,9 @@ from mjx_reorient.search import chain_proof
 __all__ = ["paths", "longer"]
 
 
-def paths(ns, ng, share, depth: int, limit: int) -> list[tuple[tuple[int, ...], int]]:
+def paths(
+    ns, ng, share, depth: int, limit: int, cap: int | None = -1
+) -> list[tuple[tuple[int, ...], int]]:
     """Base paths of exactly ``depth`` distinct bases, each consecutive pair sharing a grasp
     (``share[a, b] > 0``), the first sharing with the start (``ns > 0``), the last with the
     goal (``ng > 0``): ``[(path, narrowest count)]``, widest first, at most ``limit``.
@@ -29,6 +31,8 @@ def paths(ns, ng, share, depth: int, limit: int) -> list[tuple[tuple[int, ...], 
         share: (B, B) grasps shared by two bases (diagonal ignored).
         depth: bases per path (>= 1).
         limit: most paths returned.
+        cap: most paths collected before the ranking; -1: ``max(4 * limit, 64)`` (long chains,
+            where enumerating all can explode), None: all (the short chains of the candidates).
     """
     ns, ng, share = np.asarray(ns), np.asarray(ng), np.asarray(share)
     n = len(ns)
@@ -45,10 +49,11 @@ def paths(ns, ng, share, depth: int, limit: int) -> list[tuple[tuple[int, ...], 
         hops[nxt] = h
         frontier = nxt
     found: list[tuple[tuple[int, ...], int]] = []
-    cap = max(4 * limit, 64)  # paths collected before ranking (widest first)
+    if cap == -1:
+        cap = max(4 * limit, 64)  # paths collected before ranking (widest first)
 
     def grow(path: list[int], width: int) -> None:
-        if len(found) >= cap:
+        if cap is not None and len(found) >= cap:
             return
         left = depth - len(path)
         b = path[-1]
