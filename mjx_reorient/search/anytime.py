@@ -124,7 +124,6 @@ class Search:
         self._masked: set = set()
         self._shared: dict = {}
         self._step_times: list[float] = []
-        self.rest_memo: dict[int, bool] = {}  # rest_screen: does the object stay at row k
         self.kinds: dict[str, int] = {}  # why pose pairs gave no grasps (table.top's kinds)
 
     def ensure_candidates(self) -> None:

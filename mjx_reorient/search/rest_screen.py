@@ -27,7 +27,7 @@ REASON = "placement_not_at_rest"
 def unrest(search, ks) -> int | None:
     """Index in the chain's segments of the set-down into the first intermediate pose of
     candidate rows ``ks`` the object alone does not stay at, or None. Raises OutOfTime."""
-    memo = search.rest_memo  # candidate row -> the object stays at its pose
+    memo = search.__dict__.setdefault("_at_rest", {})
     p = search.problem
     for j, k in enumerate(ks):
         if k not in memo:
