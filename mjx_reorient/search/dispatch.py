@@ -13,6 +13,7 @@ from dataclasses import replace
 from mjx_reorient.errors import InvalidConfig
 from mjx_reorient.motion.at_rest import settle
 from mjx_reorient.motion.plan import Plan
+from mjx_reorient.search import grasp_fallback
 from mjx_reorient.search.anytime import solve_anytime
 from mjx_reorient.search.esce import solve_esce
 from mjx_reorient.search.model import LEARNED
@@ -72,6 +73,15 @@ def solve(
 
 
 def _run(problem, name, config, model, on_improvement) -> Plan:
+    t0 = time.perf_counter()
+    plan = _run_once(problem, name, config, model, on_improvement)
+    # a no_chain verdict holds for the default grasp set only: the wider one, within the budget
+    # left (search/grasp_fallback.py); any other outcome is returned as it is
+    rerun = lambda c, cb: _run_once(problem, name, c, model, cb)  # noqa: E731
+    return grasp_fallback.retry(plan, rerun, config, t0, on_improvement)
+
+
+def _run_once(problem, name, config, model, on_improvement) -> Plan:
     if name in LEARNED:
         return SOLVERS[name](problem, config, model=model, on_improvement=on_improvement)
     plan = SOLVERS[name](problem, config)

@@ -68,6 +68,10 @@ class SolverConfig:
     start in MuJoCo first: a goal it does not stay at is refused (``goal_not_at_rest``), an end
     it moves from is warned about (:mod:`~mjx_reorient.search.rest_verdict`); the anytime solver
     plans no chain through a placement it does not stay at (:mod:`~.rest_screen`)."""
+    grasp_fallback: bool = True
+    """:func:`~mjx_reorient.search.dispatch.solve` runs the solver again with a wider grasp set
+    (:mod:`~.grasp_fallback`: 8 fingertip depths, quality threshold 0.3) when the first run ends
+    with ``no_chain``, within the budget left; other outcomes are returned unchanged."""
 
     def __post_init__(self):
         if not (np.isfinite(self.budget) and self.budget > 0):
