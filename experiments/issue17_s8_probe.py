@@ -9,7 +9,8 @@ upper bound over yaw and x-y) and its shortest chain. Settings: ``default``; ``d
 surface samples, 6 rays, 36 approaches, 8 finger depths); ``wide`` (dense, approaches from any
 direction, tcp at the table, quality threshold 0.3); ``wide+rolls`` (wide, and orientations
 between: every base rotated about the horizontal in 10 deg steps up to 90 deg, not only hull
-faces: an upper bound for rolling objects, where such tilts may rest).
+faces: an upper bound for rolling objects, where such tilts may rest). ``--rest``: only the
+orientations the object alone stays at when released there in MuJoCo.
 """
 
 from __future__ import annotations
@@ -49,7 +50,7 @@ def _rolls(rots):
     return np.asarray(out)
 
 
-def probe(path: Path, name: str, overrides: dict, rolls: bool) -> str:
+def probe(path: Path, name: str, overrides: dict, rolls: bool, rest: bool = False) -> str:
     from mjx_reorient.search.candidates import _table_masks
     from mjx_reorient.world.placements import resting_height
 
@@ -64,6 +65,16 @@ def probe(path: Path, name: str, overrides: dict, rolls: bool) -> str:
         heights = np.concatenate(
             [heights, [resting_height(p.obj, r, p.table.height) for r in extra]]
         )
+    if rest:  # only the orientations the object alone stays at in MuJoCo (motion/at_rest.py)
+        from mjx_reorient.geometry import matrix_to_pose
+        from mjx_reorient.motion.at_rest import settle
+
+        keep = []
+        for i, (r, h) in enumerate(zip(rots, heights, strict=True)):
+            t4 = np.eye(4)
+            t4[:3, :3], t4[:3, 3] = r, [0.5, 0.0, h]
+            keep.append(i < 2 or settle(p.obj, matrix_to_pose(t4), p.table.height).at_rest())
+        rots, heights = rots[np.asarray(keep)], heights[np.asarray(keep)]
     t = _table_masks(table, rots, heights)
     d, chains = shortest(s_m, g_m, t)
     return (
@@ -78,6 +89,7 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("problems", type=Path, nargs="+")
     ap.add_argument("--settings", default="default,dense,wide,wide+rolls")
+    ap.add_argument("--rest", action="store_true", help="only bases the object stays at")
     args = ap.parse_args(argv)
     table = {
         "default": ({}, False),
@@ -104,7 +116,7 @@ def main(argv=None) -> int:
     }
     for f in args.problems:
         for s in args.settings.split(","):
-            print(probe(f, s, *table[s]), flush=True)
+            print(probe(f, s, *table[s], rest=args.rest), flush=True)
     return 0
 
 
