@@ -17,13 +17,14 @@ on scene2 alone, "always feasible" and 15-NN on held-out folders, the metrics of
 from __future__ import annotations
 
 import argparse
+import os
 import json
 import time
 from pathlib import Path
 
 import numpy as np
 
-CACHE = Path("out/s8_pce/checks")
+CACHE = Path(os.environ.get("S8_CHECKS_CACHE", "out/s8_pce/checks_v2"))  # v1: 6fdf67e
 TRAIN = [f"out/e15/train_b{i}" for i in range(10)]
 
 
@@ -77,9 +78,10 @@ def features(d: Path, split: str) -> dict:
             width=np.asarray(lab["width"])[keep][rows],
         )
         sf.clear_memo()  # cold: scene2's features first (their IK memo is what a solver has)
-        t0 = time.perf_counter()
-        sf.segment_features(geo[s][0], seg)
-        scene2_s += time.perf_counter() - t0
+        if split == "test":  # timed on the held-out folders only (the training ones: cold)
+            t0 = time.perf_counter()
+            sf.segment_features(geo[s][0], seg)
+            scene2_s += time.perf_counter() - t0
         t0 = time.perf_counter()
         x[rows] = sc.check_features(ck, seg)
         feat_s += time.perf_counter() - t0

@@ -59,7 +59,11 @@ def scene_checker(problem):
 
 
 def _walk(q0, t_from, to, steps):
-    """IK along lines from ``q0`` (M, 7): (configurations (M, steps + 1, 7), converged (M,))."""
+    """IK along lines from ``q0`` (M, 7): (configurations (M, steps + 1, 7), converged (M,)).
+
+    A waypoint that does not converge (or jumps) fails the line, and the walk goes on from
+    where its run ended, as ``ik_jax.straight`` does: the far end's configuration is tested even
+    when the line fails (most failed approaches and retreats of the labels collide there)."""
     from mjx_reorient.motion.ik import IKConfig
     from mjx_reorient.motion.ik_rows import solve_dls_rows
 
@@ -74,9 +78,8 @@ def _walk(q0, t_from, to, steps):
         tgt[:, :3, 3] += (to - t_from[:, :3, 3]) * (k / steps)
         qs, ok = solve_dls_rows(sf._model(), tgt, q, cfg)
         jump = np.linalg.norm(qs - q, axis=1) > 0.25
-        ok &= ~jump
-        q = np.where(ok[:, None], qs, q)
-        good &= ok
+        good &= ok & ~jump
+        q = qs  # as the label pipeline's walk (ik_jax.straight): on from where the run ended
         out[:, k] = q
     return out, good
 
