@@ -38,6 +38,15 @@ class GraspConfig:
     """``"surface"`` sampler: after the first rays, cast one more from each contact along the
     bisector of its two normals (the best friction margin across non-parallel faces; adds grasps
     on triangular sections, cones and wedges)."""
+    max_seat_tilt: float = float(np.pi)
+    """Largest angle [rad] between a grasp's closing line and the bisector of its two contact
+    normals for the grasp to count as seated (:mod:`~.grasp_seat`; 0.087 = 5 deg was tried).
+    Where it is below ``pi`` the grasp table plans with seated grasps first and with the others
+    only where no seated grasp is shared by the poses and reachable
+    (:meth:`~.grasp_table.GraspTable.top`). ``pi`` (the default) switches the preference off:
+    on novel_dev + novel_dev2 at 5 deg the same 75-76 of 79 valid plans held in physics (one
+    tilted grasp was still chosen by the fallback and slipped; BENCHMARKS.md, issue 17 item 5,
+    session 8)."""
     mu: float = 1.0
     """Friction coefficient; the friction cone's half angle is ``arctan(mu)``. The scene's objects
     have sliding friction 1.0 and the finger pads 1.2 (MuJoCo uses the larger); the quality
@@ -189,6 +198,10 @@ class GraspConfig:
             raise InvalidConfig(
                 f"GraspConfig.finger_depths must be numbers in (0, {pad:.3f}) m, "
                 f"got {self.finger_depths!r}"
+            )
+        if not 0.0 <= self.max_seat_tilt <= np.pi:
+            raise InvalidConfig(
+                f"GraspConfig.max_seat_tilt must be in [0, pi] rad, got {self.max_seat_tilt}"
             )
         if not 0.0 <= self.alpha < 1.0:
             raise InvalidConfig(f"GraspConfig.alpha must be in [0, 1), got {self.alpha}")

@@ -12,7 +12,7 @@ import time
 import numpy as np
 
 from mjx_reorient.geometry import pose_to_matrix
-from mjx_reorient.motion import grasp_hold
+from mjx_reorient.motion import grasp_hold, grasp_seat
 from mjx_reorient.motion import grasps as grasplib
 from mjx_reorient.motion.grasp_filter import PoseFilter
 from mjx_reorient.motion.prefilter import hand_masks
@@ -65,6 +65,11 @@ class GraspTable:
         self.filter.reach_prior = sequencer.config.reach_prior
         self.filter.reach_fallback = int(sequencer.config.reach_fallback)
         self._masks: dict = {}
+        # Seated grasps (grasp_seat: the closing line crosses the faces square) are planned
+        # with first; ``top`` falls back to the others where none is shared and reachable.
+        self.seated = grasp_seat.seated(
+            self.filter.obj.mesh, self.grasps.contacts, self.config.max_seat_tilt
+        )
         # The hold (grasp_hold): the grasps' own factor, and the gravity lever's arms and scale
         # for the per-carry torque factor of ``top``.
         self.hold_weight = float(self.config.hold_weight)
@@ -129,7 +134,9 @@ class GraspTable:
         :meth:`mask`) and reachable by collision-free IK at each; ranked by the product of the
         per-pose qualities, times the hold of a carry between the poses (:meth:`hold`; off with
         ``config.hold_weight = 0``); mutually apart (the filter's NMS); of those, the ones whose
-        hold is below ``config.hold_keep`` times the best one's are left out.
+        hold is below ``config.hold_keep`` times the best one's are left out. Only seated grasps
+        (:attr:`seated`, :mod:`~.grasp_seat`) are selected where any of them is shared and
+        reachable; the others otherwise.
 
         Returns:
             The grasp rows, and None or the failure kind when the list is empty
@@ -150,9 +157,18 @@ class GraspTable:
 
         # Reachability by the filter's batched IK (from robot_q first, then restarts): far
         # cheaper per grasp than one-by-one solves; the pick solves its own IK again.
-        rows = self.filter.select(
-            poses[0], mask, rank, k, poses=tuple(poses[1:]), deadline=deadline
-        )
+        rows = np.zeros(0, dtype=int)
+        seated = mask & self.seated
+        if seated.any():
+            rows = self.filter.select(
+                poses[0], seated, rank, k, poses=tuple(poses[1:]), deadline=deadline
+            )
+        late = deadline is not None and time.perf_counter() > deadline
+        if rows.size == 0 and not late and not np.array_equal(seated, mask):
+            # no seated grasp shared and reachable: the others (they turn in the hand a little)
+            rows = self.filter.select(
+                poses[0], mask, rank, k, poses=tuple(poses[1:]), deadline=deadline
+            )
         if rows.size == 0:
             late = deadline is not None and time.perf_counter() > deadline
             return [], "out_of_time" if late else "ik_unreachable"
