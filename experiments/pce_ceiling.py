@@ -50,8 +50,13 @@ def main() -> None:
     q_all = sample_queries(scenes, cfg.seed, idx)
     assert np.array_equal(q_all.kind, stored["kind"][keep]), "queries rebuilt differ"
     setup_s = time.perf_counter() - t0
-    labels = {"stored": {"success": stored["success"][keep], "cost": stored["cost"][keep],
-                         "stage": stored["stage"][keep]}}
+    labels = {
+        "stored": {
+            "success": stored["success"][keep],
+            "cost": stored["cost"][keep],
+            "stage": stored["stage"][keep],
+        }
+    }
     timing = {}
     for s in a.seeds:
         lab = SegmentLabeller(scenes, SequenceConfig(), cfg.planner, cfg.ik_seeds, s, "cpu")
@@ -61,14 +66,23 @@ def main() -> None:
             sub = sample_queries(scenes, cfg.seed, idx[lo : lo + a.chunk])
             parts.append(lab.label(sub))
         timing[str(s)] = time.perf_counter() - t0
-        labels[str(s)] = {k: np.concatenate([p[k] for p in parts]) for k in ("success", "cost",
-                                                                              "stage")}
-        print(f"seed {s}: {timing[str(s)]:.0f} s, feasible {labels[str(s)]['success'].mean():.4f}",
-              flush=True)
+        labels[str(s)] = {
+            k: np.concatenate([p[k] for p in parts]) for k in ("success", "cost", "stage")
+        }
+        print(
+            f"seed {s}: {timing[str(s)]:.0f} s, feasible {labels[str(s)]['success'].mean():.4f}",
+            flush=True,
+        )
     ref = labels["stored"]
-    out = {"labels": str(d), "n": int(len(idx)), "setup_s": setup_s, "label_s": timing,
-           "stored_feasible": float(ref["success"].mean()),
-           "stored_failures": _stage_counts(ref["stage"][~ref["success"]]), "per_seed": {}}
+    out = {
+        "labels": str(d),
+        "n": int(len(idx)),
+        "setup_s": setup_s,
+        "label_s": timing,
+        "stored_feasible": float(ref["success"].mean()),
+        "stored_failures": _stage_counts(ref["stage"][~ref["success"]]),
+        "per_seed": {},
+    }
     for s in a.seeds:
         o = labels[str(s)]
         dis = o["success"] != ref["success"]
@@ -81,7 +95,8 @@ def main() -> None:
             "stored_ok_now_fail": _stage_counts(o["stage"][dis & ref["success"]]),
             "stored_fail_now_ok": _stage_counts(ref["stage"][dis & ~ref["success"]]),
             "stage_changed_among_failures": int(
-                ((o["stage"] != ref["stage"]) & ~o["success"] & ~ref["success"]).sum()),
+                ((o["stage"] != ref["stage"]) & ~o["success"] & ~ref["success"]).sum()
+            ),
             "cost_identical": float(np.mean(o["cost"][both] == ref["cost"][both])),
             "cost_rel_diff_median": float(np.median(rel)) if len(rel) else None,
             "cost_rel_diff_p90": float(np.quantile(rel, 0.9)) if len(rel) else None,
@@ -91,8 +106,7 @@ def main() -> None:
     # the seeds that differ from the stored one (plus the stored): per segment p = mean success;
     # the unbiased estimate of min(p, 1-p) is not available for small K, so report both the
     # plug-in (biased low) and the pairwise disagreement bound (Bayes error >= disagreement / 2).
-    draws = [ref["success"]] + [labels[str(s)]["success"] for s in a.seeds
-                                if s != cfg.seed]
+    draws = [ref["success"]] + [labels[str(s)]["success"] for s in a.seeds if s != cfg.seed]
     m = np.stack(draws).astype(float)
     p = m.mean(0)
     k = len(draws)
@@ -103,9 +117,11 @@ def main() -> None:
     out["bayes_error_lower_bound"] = float(pair / 2)
     out["any_draw_flips"] = float(((p > 0) & (p < 1)).mean())
     Path(a.out).parent.mkdir(parents=True, exist_ok=True)
-    np.savez(Path(a.out).with_suffix(".npz"), index=idx,
-             **{f"{k_}_{f}": v[f] for k_, v in labels.items() for f in ("success", "cost",
-                                                                        "stage")})
+    np.savez(
+        Path(a.out).with_suffix(".npz"),
+        index=idx,
+        **{f"{k_}_{f}": v[f] for k_, v in labels.items() for f in ("success", "cost", "stage")},
+    )
     Path(a.out).write_text(json.dumps(out, indent=1))
     print(json.dumps(out, indent=1))
 

@@ -17,8 +17,8 @@ on scene2 alone, "always feasible" and 15-NN on held-out folders, the metrics of
 from __future__ import annotations
 
 import argparse
-import os
 import json
+import os
 import time
 from pathlib import Path
 
@@ -85,9 +85,13 @@ def features(d: Path, split: str) -> dict:
         t0 = time.perf_counter()
         x[rows] = sc.check_features(ck, seg)
         feat_s += time.perf_counter() - t0
-    out = {"x": x, "feat_s": np.asarray(feat_s), "build_s": np.asarray(build_s),
-           "scene2_s": np.asarray(scene2_s),
-           "n": np.asarray(len(keep))}
+    out = {
+        "x": x,
+        "feat_s": np.asarray(feat_s),
+        "build_s": np.asarray(build_s),
+        "scene2_s": np.asarray(scene2_s),
+        "n": np.asarray(len(keep)),
+    }
     CACHE.mkdir(parents=True, exist_ok=True)
     np.savez(c, **out)
     return out
@@ -104,8 +108,11 @@ def load(dirs, split: str):
         parts.append(LabelFeatures(**{**f.__dict__, "x": x, "scene_id": f.scene_id + 100000 * i}))
         lab = np.load(Path(d) / f"{split}.npz")
         stages.append(lab["stage"][lab["kind"] >= 0])
-    kw = {k: np.concatenate([getattr(p, k) for p in parts])
-          for k in LabelFeatures.__dataclass_fields__ if k != "source"}
+    kw = {
+        k: np.concatenate([getattr(p, k) for p in parts])
+        for k in LabelFeatures.__dataclass_fields__
+        if k != "source"
+    }
     return LabelFeatures(**kw, source="+checks"), np.concatenate(stages)
 
 
@@ -120,8 +127,9 @@ def train(out: Path, seed: int, with_checks: bool) -> None:
     pce.network["features"] = "scene2+checks" if with_checks else "scene2"
     out.mkdir(parents=True, exist_ok=True)
     np.savez(out / "weights.npz", **pce.weights)
-    (out / "network.json").write_text(json.dumps({"network": pce.network, "info": pce.info},
-                                                 indent=1))
+    (out / "network.json").write_text(
+        json.dumps({"network": pce.network, "info": pce.info}, indent=1)
+    )
     print(json.dumps(pce.info))
 
 
@@ -148,10 +156,11 @@ def _pred(fwd, x):
 
 
 def evaluate(held: list[str], models: list[str]) -> None:
+    from mjx_reorient.batch.label_features import LabelFeatures
+    from mjx_reorient.batch.segment_features import feature_names
     from mjx_reorient.batch.segment_labels import STAGES
     from mjx_reorient.learn.infer import load_model
     from mjx_reorient.learn.pce_baselines import baselines, metrics
-    from mjx_reorient.batch.segment_features import feature_names
 
     tr, _ = load(TRAIN, "train")
     te, stage = load(held, "test")
@@ -161,8 +170,12 @@ def evaluate(held: list[str], models: list[str]) -> None:
     for m in models:
         f = _forward(Path(m))
         preds[m] = _pred(f, te.x[:, : f.in_dim])
-    b = baselines(tr.subset(np.arange(len(tr))).__class__(**{**tr.__dict__, "x": tr.x[:, :74]}),
-                  te.__class__(**{**te.__dict__, "x": te.x[:, :74]}), feature_names())
+    n2 = len(feature_names())  # the baselines see scene2 only, as in eval-pce
+    b = baselines(
+        LabelFeatures(**{**tr.__dict__, "x": tr.x[:, :n2]}),
+        LabelFeatures(**{**te.__dict__, "x": te.x[:, :n2]}),
+        feature_names(),
+    )
     preds["always feasible"] = b["constant"]
     preds["15-NN (scene2)"] = b["knn"]
     rows = {}
@@ -175,8 +188,13 @@ def evaluate(held: list[str], models: list[str]) -> None:
         }
         r["false_failures"] = int((~p.feasible & te.success).sum())
         rows[name] = r
-    print(json.dumps({"held": held, "n": int(len(te)), "feasible": float(te.success.mean()),
-                      "rows": rows}, indent=1, default=float))
+    print(
+        json.dumps(
+            {"held": held, "n": int(len(te)), "feasible": float(te.success.mean()), "rows": rows},
+            indent=1,
+            default=float,
+        )
+    )
 
 
 def main() -> None:
@@ -196,13 +214,17 @@ def main() -> None:
     if a.cmd == "features":
         for d in a.dirs:
             d = Path(d)
-            split = a.split or ("test" if (d / "test.npz").is_file() and "unseen" in d.name
-                                else "train")
+            split = a.split or (
+                "test" if (d / "test.npz").is_file() and "unseen" in d.name else "train"
+            )
             r = features(d, split)
             n = int(r["n"])
-            print(f"{d} {split}: {n} rows, checks {float(r['feat_s']) / n * 1e3:.3f} ms/segment, "
-                  f"scene2 {float(r.get('scene2_s', np.nan)) / n * 1e3:.3f} ms/segment cold "
-                  f"(scene build {float(r['build_s']):.1f} s)", flush=True)
+            print(
+                f"{d} {split}: {n} rows, checks {float(r['feat_s']) / n * 1e3:.3f} ms/segment, "
+                f"scene2 {float(r.get('scene2_s', np.nan)) / n * 1e3:.3f} ms/segment cold "
+                f"(scene build {float(r['build_s']):.1f} s)",
+                flush=True,
+            )
     elif a.cmd == "train":
         train(Path(a.out), a.seed, not a.no_checks)
     else:

@@ -40,16 +40,22 @@ def main() -> None:
     fake = SimpleNamespace(scenes=[])
     index = {}
     for s in sids:
-        prob = sample_problem(int(scenes[s]["seed"]), SampleConfig(n_clutter=int(cfg["n_clutter"])),
-                              object_name=scenes[s]["object"])
+        prob = sample_problem(
+            int(scenes[s]["seed"]),
+            SampleConfig(n_clutter=int(cfg["n_clutter"])),
+            object_name=scenes[s]["object"],
+        )
         index[s] = len(fake.scenes)
         fake.scenes.append(SimpleNamespace(problem=prob, poses=geo[s][1], grasps_obj=None))
     seq = SequenceConfig()
     timing = {}
     sp = SegmentPieces(fake, seq, int(cfg["ik_seeds"]), int(cfg["seed"]), timing)
     out = {}
-    for name, sel in (("approach", st[rows] == app), ("retreat", st[rows] == ret),
-                      ("ok regrasp (retreat passes)", st[rows] == okk)):
+    for name, sel in (
+        ("approach", st[rows] == app),
+        ("retreat", st[rows] == ret),
+        ("ok regrasp (retreat passes)", st[rows] == okk),
+    ):
         r = rows[sel]
         if name == "approach":
             q0 = lab["q_goal"][r]
@@ -59,19 +65,28 @@ def main() -> None:
             t = pose_to_matrix(lab["start_pose"][r])
         good = np.isfinite(q0).all(1)
         r, q0, t = r[good], q0[good], t[good]
-        tt = _translate_local(t, -seq.approach_distance if name == "approach" else
-                              -seq.retreat_distance)
+        tt = _translate_local(
+            t, -seq.approach_distance if name == "approach" else -seq.retreat_distance
+        )
         from_tcp = sp._fk(q0)
         dist = np.linalg.norm(tt[:, :3, 3] - from_tcp[:, :3, 3], axis=1)
         n = np.maximum(1, np.ceil(dist / seq.cartesian_step)).astype(np.int32)
         from mjx_reorient.batch.segment_pieces import bucket
         from mjx_reorient.world import robot
+
         b = bucket(len(r))
         qp = np.concatenate([q0, np.tile(robot.HOME_Q, (b - len(r), 1))])
         tp = np.concatenate([tt, np.tile(np.eye(4), (b - len(r), 1, 1))])
         npad = np.concatenate([n, np.ones(b - len(r), np.int32)])
-        path, ok = sp._straight(sp.arm, qp, tp, npad, k_max=int(n.max()),
-                                max_joint_jump=float(seq.max_joint_jump), cfg=sp.ik_cfg)
+        path, ok = sp._straight(
+            sp.arm,
+            qp,
+            tp,
+            npad,
+            k_max=int(n.max()),
+            max_joint_jump=float(seq.max_joint_jump),
+            cfg=sp.ik_cfg,
+        )
         path, ok = np.asarray(path)[: len(r)].astype(float), np.asarray(ok)[: len(r)]
         coll = np.zeros(len(r), bool)
         end_coll = np.zeros(len(r), bool)
@@ -83,9 +98,13 @@ def main() -> None:
             p = costs.resample_path(path[j, : n[j] + 1])
             coll[j] = not ck.check_path(p)
             end_coll[j] = not ck.is_valid(p[-1], exact=True) if coll[j] else False
-        out[name] = {"rows": int(len(r)), "ik_line_fails": int((~ok).sum()),
-                     "collides": int(coll.sum()), "collides_at_far_end": int(end_coll.sum()),
-                     "passes": int((ok & ~coll).sum())}
+        out[name] = {
+            "rows": int(len(r)),
+            "ik_line_fails": int((~ok).sum()),
+            "collides": int(coll.sum()),
+            "collides_at_far_end": int(end_coll.sum()),
+            "passes": int((ok & ~coll).sum()),
+        }
     print(json.dumps(out, indent=1))
 
 

@@ -173,6 +173,7 @@ def check_features(ck, seg: sf.Segments, q_start=None, q_goal=None, return_q: bo
     if len(fi):
         w_fin, ok_fin = _walk(q_g[fi], tg[fi], tg[fi, :3, 3] - _LEN * tg[fi, :3, 2], STEPS)
         out[fi, 7] = ok_fin
+
     # the tests, each in its state
     def held(i):
         return ("held", hold[i], width[i])
@@ -192,4 +193,3 @@ def check_features(ck, seg: sf.Segments, q_start=None, q_goal=None, return_q: bo
     if return_q:
         return out.astype(np.float32), q_s, q_g
     return out.astype(np.float32)
-
