@@ -51,13 +51,10 @@ def solver_grasps(problem):
     per process, so this costs nothing after the table is built)."""
     from mjx_reorient.motion import grasps as grasplib
     from mjx_reorient.motion.collision import DEFAULT_PADDING
+    from mjx_reorient.motion.grasp_table import default_grasp_config
     from mjx_reorient.motion.sequence import SequenceConfig
 
-    seq = SequenceConfig()
-    cfg = grasplib.GraspConfig(
-        hand_margin=DEFAULT_PADDING + 0.001,
-        pregrasp_distance=max(seq.approach_distance, seq.retreat_distance),
-    )
+    cfg = default_grasp_config(DEFAULT_PADDING, SequenceConfig())
     return grasplib.object_grasps(problem.obj, cfg)
 
 

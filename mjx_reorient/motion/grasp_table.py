@@ -18,7 +18,19 @@ from mjx_reorient.motion.grasp_filter import PoseFilter
 from mjx_reorient.motion.prefilter import hand_masks
 from mjx_reorient.motion.sequence import Sequencer
 
-__all__ = ["GraspTable"]
+__all__ = ["GraspTable", "default_grasp_config"]
+
+
+def default_grasp_config(padding: float, sequence, **overrides) -> grasplib.GraspConfig:
+    """The grasp settings a table uses without a ``config``: a hand margin 1 mm above the
+    planner's collision ``padding`` [m], the longest straight move at a grasp of ``sequence``
+    (a :class:`~.sequence.SequenceConfig`) as the approach that must be free, ``overrides``."""
+    base = dict(
+        hand_margin=padding + 0.001,
+        pregrasp_distance=max(sequence.approach_distance, sequence.retreat_distance),
+    )
+    base.update(overrides)
+    return grasplib.GraspConfig(**base)
 
 
 class GraspTable:
@@ -82,15 +94,9 @@ class GraspTable:
 
     @staticmethod
     def default_config(sequencer: Sequencer, **overrides) -> grasplib.GraspConfig:
-        """The grasp settings of a table built without ``config``: a hand margin 1 mm above the
-        planner's collision padding, the sequence's approach / retreat distance, ``overrides``."""
-        seq = sequencer.config
-        base = dict(
-            hand_margin=sequencer.checker.padding + 0.001,
-            pregrasp_distance=max(seq.approach_distance, seq.retreat_distance),
-        )
-        base.update(overrides)
-        return grasplib.GraspConfig(**base)
+        """The grasp settings of a table built without ``config``
+        (:func:`default_grasp_config` for the sequencer's padding and sequence)."""
+        return default_grasp_config(sequencer.checker.padding, sequencer.config, **overrides)
 
     def hold(self, poses) -> np.ndarray:
         """(G,) the hold factor of every grasp for a carry through object ``poses`` (7,) each

@@ -26,6 +26,7 @@ import numpy as np
 
 from mjx_reorient.motion.collision import DEFAULT_PADDING
 from mjx_reorient.motion.grasp_config import GraspConfig
+from mjx_reorient.motion.grasp_table import default_grasp_config
 from mjx_reorient.motion.plan import Plan
 
 __all__ = ["FALLBACK_DEPTHS", "FALLBACK_ALPHA", "fallback_grasps", "retry"]
@@ -47,11 +48,7 @@ def fallback_grasps(config) -> GraspConfig:
     :data:`FALLBACK_ALPHA`."""
     base = config.grasps
     if base is None:
-        seq = config.sequence
-        base = GraspConfig(
-            hand_margin=DEFAULT_PADDING + 0.001,
-            pregrasp_distance=max(seq.approach_distance, seq.retreat_distance),
-        )
+        base = default_grasp_config(DEFAULT_PADDING, config.sequence)
     depths = tuple(sorted(set(base.finger_depths) | set(FALLBACK_DEPTHS)))
     return replace(base, finger_depths=depths, alpha=min(base.alpha, FALLBACK_ALPHA))
 
