@@ -56,8 +56,7 @@ def seated(mesh, contacts: np.ndarray, max_tilt: float) -> np.ndarray:
     if g == 0 or max_tilt >= np.pi:
         return np.ones(g, dtype=bool)
     flat = contacts.reshape(g, 6)
-    key = flat @ np.array([1.0, np.pi, np.e, np.sqrt(2.0), np.sqrt(3.0), np.sqrt(5.0)])
-    _, first, inv = np.unique(key, return_index=True, return_inverse=True)
+    _, first, inv = np.unique(flat, axis=0, return_index=True, return_inverse=True)
     p1, p2 = flat[first, :3], flat[first, 3:]
     d = p2 - p1
     d = d / np.maximum(np.linalg.norm(d, axis=1, keepdims=True), 1e-12)
