@@ -25,6 +25,7 @@ from __future__ import annotations
 import numpy as np
 
 from mjx_reorient.batch import segment_features as sf
+from mjx_reorient.geometry import matrix_to_pose
 from mjx_reorient.world import robot
 
 __all__ = ["CHECK_NAMES", "STEPS", "check_features", "scene_checker"]
@@ -58,16 +59,21 @@ def scene_checker(problem):
     return CollisionChecker(Scene(problem))
 
 
+def _dls(targets, seeds):
+    """Damped-least-squares IK of tcp ``targets`` (M, 4, 4) from ``seeds`` (M, 7), no restarts:
+    (q (M, 7), converged (M,))."""
+    from mjx_reorient.motion.ik import IKConfig
+    from mjx_reorient.motion.ik_rows import solve_dls_rows
+
+    return solve_dls_rows(sf._model(), targets, seeds, IKConfig(solver="dls", n_seeds=0))
+
+
 def _walk(q0, t_from, to, steps):
     """IK along lines from ``q0`` (M, 7): (configurations (M, steps + 1, 7), converged (M,)).
 
     A waypoint that does not converge (or jumps) fails the line, and the walk goes on from
     where its run ended, as ``ik_jax.straight`` does: the far end's configuration is tested even
     when the line fails (most failed approaches and retreats of the labels collide there)."""
-    from mjx_reorient.motion.ik import IKConfig
-    from mjx_reorient.motion.ik_rows import solve_dls_rows
-
-    cfg = IKConfig(solver="dls", n_seeds=0)
     m = len(q0)
     out = np.empty((m, steps + 1, 7))
     out[:, 0] = q0
@@ -76,18 +82,12 @@ def _walk(q0, t_from, to, steps):
     for k in range(1, steps + 1):
         tgt = t_from.copy()
         tgt[:, :3, 3] += (to - t_from[:, :3, 3]) * (k / steps)
-        qs, ok = solve_dls_rows(sf._model(), tgt, q, cfg)
+        qs, ok = _dls(tgt, q)
         jump = np.linalg.norm(qs - q, axis=1) > 0.25
         good &= ok & ~jump
         q = qs  # as the label pipeline's walk (ik_jax.straight): on from where the run ended
         out[:, k] = q
     return out, good
-
-
-def _pose7(t: np.ndarray) -> np.ndarray:
-    from mjx_reorient.geometry import matrix_to_pose
-
-    return matrix_to_pose(t)
 
 
 def _test(ck, states: list, qs: np.ndarray, exact: bool) -> np.ndarray:
@@ -130,7 +130,7 @@ def check_features(ck, seg: sf.Segments, q_start=None, q_goal=None, return_q: bo
     obj_a = np.asarray(seg.obj_start, float)
     hold = np.einsum("nij,njk->nik", sf._inv(ts), obj_a)
     obj_b = np.einsum("nij,njk->nik", tg, hold)
-    pose_a, pose_b = _pose7(obj_a), _pose7(obj_b)
+    pose_a, pose_b = matrix_to_pose(obj_a), matrix_to_pose(obj_b)
     q_s, _ = sf.ik_configurations(ts)
     if q_start is not None:
         q_s = np.where(np.isfinite(q_start).all(1)[:, None], q_start, q_s)
@@ -153,10 +153,7 @@ def check_features(ck, seg: sf.Segments, q_start=None, q_goal=None, return_q: bo
     free_rows = np.flatnonzero(~carry)
     q_g[free_rows], _ = sf.ik_configurations(tg[free_rows])
     if len(cr):
-        from mjx_reorient.motion.ik import IKConfig
-        from mjx_reorient.motion.ik_rows import solve_dls_rows
-
-        qp, okp = solve_dls_rows(sf._model(), tg[cr], seed[cr], IKConfig(solver="dls", n_seeds=0))
+        qp, okp = _dls(tg[cr], seed[cr])
         q_g[cr] = np.where(okp[:, None], qp, seed[cr])
         out[cr, 4] = okp
         out[cr, 9] = np.linalg.norm(q_g[cr] - q_s[cr], axis=1)
