@@ -37,7 +37,6 @@ def features(d: Path, split: str) -> dict:
     from mjx_reorient.batch import label_features as lf
     from mjx_reorient.batch import segment_checks as sc
     from mjx_reorient.batch import segment_features as sf
-    from mjx_reorient.geometry import pose_to_matrix
     from mjx_reorient.world.problem import SampleConfig, sample_problem
 
     c = _cache(d, split)
@@ -47,19 +46,10 @@ def features(d: Path, split: str) -> dict:
     lab, _ = lf.load_rows(d, split)
     cfg = json.loads((d / "config.json").read_text())["config"]
     keep = np.flatnonzero(np.asarray(lab["kind"]) >= 0)
-    kind = np.asarray(lab["kind"])[keep]
-    sid = np.asarray(lab["scene_id"])[keep]
-    geo = lf.scene_geometries(d, sid)
     scenes = lf._scenes(d, cfg)
-    start = pose_to_matrix(np.asarray(lab["start_pose"])[keep])
-    goal = pose_to_matrix(np.asarray(lab["goal_pose"])[keep])
-    pa, pb = np.asarray(lab["pose_a"])[keep], np.asarray(lab["pose_b"])[keep]
-    carry = kind == 2
-    obj_row = np.where(carry, pa, pb)
     x = np.zeros((len(keep), len(sc.CHECK_NAMES)), np.float32)
     feat_s = build_s = scene2_s = 0.0
-    for s, (_, poses) in geo.items():
-        rows = np.flatnonzero(sid == s)
+    for s, rows, g, seg in lf.scene_segments(d, lab, keep):
         t0 = time.perf_counter()
         prob = sample_problem(
             int(scenes[s]["seed"]),
@@ -68,19 +58,10 @@ def features(d: Path, split: str) -> dict:
         )
         ck = sc.scene_checker(prob)
         build_s += time.perf_counter() - t0
-        seg = sf.Segments(
-            start_tcp=start[rows],
-            goal_tcp=goal[rows],
-            carrying=carry[rows],
-            retreat_first=kind[rows] == 1,
-            final_retreat=np.asarray(lab["final_retreat"])[keep][rows].astype(bool),
-            obj_start=pose_to_matrix(poses[obj_row[rows]]),
-            width=np.asarray(lab["width"])[keep][rows],
-        )
         sf.clear_memo()  # cold: scene2's features first (their IK memo is what a solver has)
         if split == "test":  # timed on the held-out folders only (the training ones: cold)
             t0 = time.perf_counter()
-            sf.segment_features(geo[s][0], seg)
+            sf.segment_features(g, seg)
             scene2_s += time.perf_counter() - t0
         t0 = time.perf_counter()
         x[rows] = sc.check_features(ck, seg)

@@ -27,6 +27,7 @@ __all__ = [
     "LabelFeatures",
     "scene_geometries",
     "load_rows",
+    "scene_segments",
     "label_features",
     "label_dirs",
     "load_features",
@@ -191,14 +192,44 @@ def load_rows(labels_dir: str | Path, split: str) -> tuple[dict, str]:
     return {k: v[rows] for k, v in data.items()}, f"chunks{len(parts)}-{h.hexdigest()[:12]}"
 
 
+def scene_segments(labels_dir: str | Path, lab: dict, keep: np.ndarray):
+    """Per scene of solver-domain label rows ``lab[keep]`` (``lab`` as :func:`load_rows` reads
+    it from ``labels_dir``): ``(scene id, rows into keep, scene geometry, Segments)``, with the
+    rebuilt poses checked against the labels' own (``InvalidConfig`` where they differ)."""
+    from mjx_reorient.geometry import pose_to_matrix
+
+    d = Path(labels_dir)
+    kind = np.asarray(lab["kind"])[keep]
+    sid = np.asarray(lab["scene_id"])[keep]
+    start = pose_to_matrix(np.asarray(lab["start_pose"])[keep])
+    goal = pose_to_matrix(np.asarray(lab["goal_pose"])[keep])
+    pa = np.asarray(lab["pose_a"])[keep]
+    pb = np.asarray(lab["pose_b"])[keep]
+    final = np.asarray(lab["final_retreat"])[keep].astype(bool)
+    width = np.asarray(lab["width"])[keep]
+    carry = kind == 2
+    obj_row = np.where(carry, pa, pb)
+    for s, (g, poses) in scene_geometries(d, sid).items():
+        rows = np.flatnonzero(sid == s)
+        _check_poses(d, s, poses, pa[rows], pb[rows], carry[rows], start[rows], goal[rows])
+        seg = sf.Segments(
+            start_tcp=start[rows],
+            goal_tcp=goal[rows],
+            carrying=carry[rows],
+            retreat_first=kind[rows] == 1,
+            final_retreat=final[rows],
+            obj_start=pose_to_matrix(poses[obj_row[rows]]),
+            width=width[rows],
+        )
+        yield s, rows, g, seg
+
+
 def label_features(labels_dir: str | Path, split: str, cache: bool = True) -> LabelFeatures:
     """The features of ``labels_dir``'s ``split`` (``"train"`` or ``"test"``), cached.
 
     Raises:
         InvalidConfig: a missing or non-solver-domain labels folder.
     """
-    from mjx_reorient.geometry import pose_to_matrix
-
     d = Path(labels_dir)
     if not (d / "config.json").is_file():
         raise InvalidConfig(f"{d}: not a labels folder (no config.json)")
@@ -219,27 +250,8 @@ def label_features(labels_dir: str | Path, split: str, cache: bool = True) -> La
     keep = np.flatnonzero(np.asarray(lab["kind"]) >= 0)
     kind = np.asarray(lab["kind"])[keep].astype(np.int8)
     sid = np.asarray(lab["scene_id"])[keep].astype(np.int32)
-    geo = scene_geometries(d, sid)
-    n = len(keep)
-    x = np.zeros((n, len(sf.feature_names())), np.float32)
-    start = pose_to_matrix(np.asarray(lab["start_pose"])[keep])
-    goal = pose_to_matrix(np.asarray(lab["goal_pose"])[keep])
-    pa = np.asarray(lab["pose_a"])[keep]
-    pb = np.asarray(lab["pose_b"])[keep]
-    carry = kind == 2
-    obj_row = np.where(carry, pa, pb)
-    for s, (g, poses) in geo.items():
-        rows = np.flatnonzero(sid == s)
-        _check_poses(d, s, poses, pa[rows], pb[rows], carry[rows], start[rows], goal[rows])
-        seg = sf.Segments(
-            start_tcp=start[rows],
-            goal_tcp=goal[rows],
-            carrying=carry[rows],
-            retreat_first=kind[rows] == 1,
-            final_retreat=np.asarray(lab["final_retreat"])[keep][rows].astype(bool),
-            obj_start=pose_to_matrix(poses[obj_row[rows]]),
-            width=np.asarray(lab["width"])[keep][rows],
-        )
+    x = np.zeros((len(keep), len(sf.feature_names())), np.float32)
+    for _, rows, g, seg in scene_segments(d, lab, keep):
         x[rows] = sf.segment_features(g, seg)
     out = LabelFeatures(
         x=x,
