@@ -3,9 +3,13 @@ session 8)."""
 
 from __future__ import annotations
 
+import time
+from pathlib import Path
+
 import numpy as np
 import pytest
 
+from mjx_reorient import deadline
 from mjx_reorient.motion.grasp_config import GraspConfig
 from mjx_reorient.motion.plan import Plan
 from mjx_reorient.search import grasp_fallback
@@ -14,10 +18,14 @@ from mjx_reorient.search.solvers import SolverConfig
 POSE = [0.5, 0.0, 0.02, 1.0, 0.0, 0.0, 0.0]
 
 
-def _plan(status="no_solution", verdict="no_chain", **kw):
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def _plan(status="no_solution", verdict="no_chain", extra=None, **kw):
     stats = {"verdict": verdict, "verdict_detail": "no chain ... impossible for this hand"}
     if status == "solved":
         stats = {}
+    stats.update(extra or {})
     return Plan(status=status, start_pose=POSE, goal_pose=POSE, reason=f"{verdict}: x",
                 stats=stats, **kw)  # fmt: skip
 
@@ -87,8 +95,62 @@ def test_verdict_names_the_wider_set_or_that_it_was_not_tried():
     assert late.stats["grasp_fallback"]["tried"] is False
     assert "not tried" in late.stats["verdict_detail"]
     # a chain found by the wider set but no plan in time is no longer called impossible
-    out = grasp_fallback.retry(_plan(), lambda c, cb: _plan(verdict="budget_exhausted"), cfg, t0)
+    found = _plan(verdict="budget_exhausted", extra={"candidates_s": 0.4}, time_s=3.0)
+    out = grasp_fallback.retry(_plan(), lambda c, cb: found, cfg, t0)
     assert out.stats["verdict"] == "budget_exhausted"
+    # the budget ended before the wider set's candidates: the first proof, said to be cut short
+    cut = _plan(verdict="budget_exhausted", time_s=3.0)
+    out = grasp_fallback.retry(_plan(), lambda c, cb: cut, cfg, t0)
+    assert out.stats["verdict"] == "no_chain"
+    assert "cut short by the budget" in out.stats["verdict_detail"]
+    assert out.reason.startswith("no_chain: ")
+
+
+def test_the_second_run_stops_at_the_first_runs_deadline():
+    """Work behind a fixed interface (the grasp search) checks the deadline the fallback sets
+    around the second run: a run that would go on for 5 s ends with the budget (1 s, of which
+    0.3 s were the first run's), and the first run's verdict says the wider set was cut."""
+    calls = []
+
+    def run(config, cb):  # a long grasp search, checking between its units of work
+        calls.append(config.budget)
+        end = time.perf_counter() + 5.0
+        while time.perf_counter() < end:
+            deadline.check()
+            time.sleep(0.005)
+        return _plan()
+
+    cfg = SolverConfig(budget=1.0)
+    t0 = time.perf_counter() - 0.3
+    out = grasp_fallback.retry(_plan(), run, cfg, t0)
+    wall = time.perf_counter() - t0
+    assert len(calls) == 1 and 0.6 < calls[0] < 0.71
+    assert wall < 1.0 + 0.1
+    assert out.status == "no_solution" and out.stats["verdict"] == "no_chain"
+    assert "cut short by the budget" in out.stats["verdict_detail"]
+    info = out.stats["grasp_fallback"]
+    assert info["tried"] is True and 0.95 < info["cut_s"] < 1.1
+    assert out.time_s == pytest.approx(info["cut_s"], abs=0.01)
+    deadline.check()  # the deadline ends with the block
+
+
+def test_a_short_budget_holds_when_the_fallback_runs(tmp_path, monkeypatch):
+    """novel_dev2 n041_tall: ``no_chain`` in ~1-2 s with cold grasps; the wider set's grasps,
+    hand masks and candidates (115,704 grasps) took 1.4 s past a 3 s budget before they were
+    bounded. Now the solve ends within the budget plus one unit of work, verdict ``no_chain``."""
+    from mjx_reorient.search.dispatch import solve
+    from mjx_reorient.world.problem import load_problem
+
+    monkeypatch.setenv("MJX_REORIENT_CACHE", str(tmp_path))  # grasps computed cold
+    problem = load_problem(ROOT / "experiments/problems/novel_dev2/problems/n041_tall.json")
+    budget = 3.0
+    t = time.perf_counter()
+    plan = solve(problem, "anytime", SolverConfig(budget=budget))
+    wall = time.perf_counter() - t
+    assert wall < budget + 0.4, wall
+    assert plan.status == "no_solution"
+    assert plan.stats["verdict"] == "no_chain", plan.reason
+    assert plan.stats["grasp_fallback"]["tried"] is True
 
 
 @pytest.mark.slow
@@ -96,14 +158,11 @@ def test_a_no_chain_problem_of_the_default_grasps_is_planned():
     """novel_dev n012_bent: no chain with the default grasps (proved over every resting
     orientation); the wider set has one of 4 poses; planned within 10 s and passes check.
     Fails with ``grasp_fallback=False`` (verdict ``no_chain``)."""
-    from pathlib import Path
-
     from mjx_reorient.motion.check import check_plan
     from mjx_reorient.search.dispatch import solve
     from mjx_reorient.world.problem import load_problem
 
-    root = Path(__file__).resolve().parents[1]
-    problem = load_problem(root / "experiments/problems/novel_dev/problems/n012_bent.json")
+    problem = load_problem(ROOT / "experiments/problems/novel_dev/problems/n012_bent.json")
     before = solve(problem, "anytime", SolverConfig(budget=10.0, grasp_fallback=False))
     assert before.stats.get("verdict") == "no_chain", before.reason
     plan = solve(problem, "anytime", SolverConfig(budget=10.0))

@@ -29,6 +29,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from mjx_reorient import deadline
 from mjx_reorient.motion.hand import HandBoxes
 
 __all__ = ["Pieces", "hand_families", "clear_of_object"]
@@ -162,6 +163,7 @@ def clear_of_object(
     hit = np.zeros((m, a_n, d_n), dtype=bool)
     combos = []
     for c0 in range(0, m, _PAIR_CHUNK):
+        deadline.check()  # a chunk of pairs is the unit of work (mjx_reorient.deadline)
         sl = slice(c0, min(c0 + _PAIR_CHUNK, m))
         o = mid[sl]
         # Vertex coordinates in each pair's frame (float32: far below the margin's size).
@@ -210,6 +212,7 @@ def clear_of_object(
     ptr = start.copy()
     active = np.arange(start.size)
     while active.size:
+        deadline.check()
         now = ptr[active]
         need = (touch[now] & ~hit[gi[now], j[now]]).any(axis=1)
         test = now[need]

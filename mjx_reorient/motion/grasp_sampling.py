@@ -27,6 +27,7 @@ import numpy as np
 import trimesh
 from scipy.spatial import cKDTree
 
+from mjx_reorient import deadline
 from mjx_reorient.motion import grasp_clearance as clearance
 from mjx_reorient.motion.hand import hand_boxes
 from mjx_reorient.world import robot
@@ -282,6 +283,7 @@ def surface_candidates(obj, cfg, tip_reach: float):
     pts = np.repeat(pts, cfg.n_rays, axis=0)
     n1 = np.repeat(n1, cfg.n_rays, axis=0)
     width, n2 = _surface_exits(mesh, pts, d)
+    deadline.check()  # between the stages: a bounded caller's deadline (mjx_reorient.deadline)
     if cfg.balance_rays:
         # Second rays along the bisector of the first ray's two normals: across faces that are
         # not parallel (triangular sections, cones, wedges) this is the line of best friction
@@ -295,6 +297,7 @@ def surface_candidates(obj, cfg, tip_reach: float):
         w2, m2 = _surface_exits(mesh, src, b)
         pts, n1 = np.concatenate([pts, src]), np.concatenate([n1, srcn])
         d, width, n2 = np.concatenate([d, b]), np.concatenate([width, w2]), np.concatenate([n2, m2])
+        deadline.check()
     p2 = pts + width[:, None] * d
     quality, in_cone = _pair_quality(obj, cfg, pts, p2, d, n1, n2)
     keep = (width >= cfg.min_width) & (width <= cfg.max_width) & in_cone & (quality > cfg.alpha)
@@ -311,6 +314,7 @@ def surface_candidates(obj, cfg, tip_reach: float):
     q = q * (1.0 - cfg.shallow_penalty * shallow)
     w = np.repeat(width, len(angles) * len(depths))
     good = q > cfg.alpha  # the threshold holds for the final quality
+    deadline.check()
     if cfg.object_check == "boxes" and good.any():
         good &= object_clear(obj, cfg, mid, d, len(angles), depths - tip_reach, width).reshape(-1)
     order = np.flatnonzero(good)[np.argsort(-q[good], kind="stable")]

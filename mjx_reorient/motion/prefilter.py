@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from mjx_reorient import deadline
 from mjx_reorient.geometry import check_pose, pose_to_matrix
 from mjx_reorient.motion.hand import hand_boxes
 from mjx_reorient.world import robot
@@ -34,6 +35,10 @@ SIDE_PENALTY = 0.1
 
 BACK_PENALTY = 0.3
 """Fraction of quality lost by a horizontal approach pointing straight at the robot's base."""
+
+ROW_CHUNK = 16384
+"""Grasp rows whose hand boxes are bounded in one vectorised block (a deadline is checked
+between blocks; the rows are independent, so the masks do not depend on it)."""
 
 
 def side_factor(approach_z: np.ndarray) -> np.ndarray:
@@ -83,6 +88,26 @@ def _box_bounds(tcp: np.ndarray, states) -> tuple[np.ndarray, np.ndarray]:
     return lo - ext, hi + ext
 
 
+def _clear_rows(t, width, cfg, top: float, clutter) -> tuple[np.ndarray, np.ndarray]:
+    """Steps 1-3 before the MuJoCo check on world grasps ``t`` (R, 4, 4) of ``width`` (R,):
+    (R,) whether the hand clears the table top by ``cfg.hand_margin``, and the rows among those
+    whose swept boxes meet a ``clutter`` box (K, 2, 3) (the MuJoCo checker decides them)."""
+    close = np.minimum(width / 2.0 + cfg.clearance, robot.FINGER_MAX)
+    wide = np.maximum(close, cfg.approach_opening)
+    lo, hi = _box_bounds(t, [(close, 0.0), (wide, 0.0), (wide, cfg.pregrasp_distance)])
+    clear = lo[:, 2].min(axis=1) >= top + cfg.hand_margin
+    keep = np.flatnonzero(clear)
+    if not (keep.size and len(clutter)):
+        return clear, np.zeros(0, dtype=int)
+    lo, hi = lo[keep], hi[keep]
+    meets = np.all(
+        (lo[:, None] <= clutter[None, :, 1, :, None])
+        & (hi[:, None] >= clutter[None, :, 0, :, None]),
+        axis=2,
+    ).any(axis=(1, 2))
+    return clear, keep[meets]
+
+
 def hand_masks(pose_filter, poses, only=None) -> list[tuple[np.ndarray, np.ndarray]]:
     """The hand filter of ``pose_filter`` (a :class:`~mjx_reorient.motion.grasp_filter.PoseFilter`)
     at every pose of ``poses`` (P of (7,)), in one pass; see the module docstring.
@@ -111,6 +136,7 @@ def hand_masks(pose_filter, poses, only=None) -> list[tuple[np.ndarray, np.ndarr
         sub[np.asarray(only, dtype=int)] = True
     tcps, rows, which = [], [], []
     for i, p in enumerate(ps):
+        deadline.check()
         tcp = pose_to_matrix(p) @ grasps.tcp
         out[i] = (out[i][0], np.asarray(grasps.quality) * pose_factor(tcp))
         ok = (tcp[:, 2, 2] <= cfg.max_approach_up) & (tcp[:, 2, 3] >= top + cfg.min_tcp_height)
@@ -124,30 +150,25 @@ def hand_masks(pose_filter, poses, only=None) -> list[tuple[np.ndarray, np.ndarr
     rows, which = np.concatenate(rows), np.concatenate(which)
     if rows.size:
         width = np.asarray(grasps.width)[rows]
-        close = np.minimum(width / 2.0 + cfg.clearance, robot.FINGER_MAX)
-        wide = np.maximum(close, cfg.approach_opening)
-        lo, hi = _box_bounds(t, [(close, 0.0), (wide, 0.0), (wide, cfg.pregrasp_distance)])
-        clear = lo[:, 2].min(axis=1) >= top + cfg.hand_margin
-        keep = np.flatnonzero(clear)
-        clutter = pf._clutter  # (K, 2, 3) clutter boxes grown by the hand margin
-        if keep.size and len(clutter):
-            lo, hi = lo[keep], hi[keep]
-            meets = np.all(
-                (lo[:, None] <= clutter[None, :, 1, :, None])
-                & (hi[:, None] >= clutter[None, :, 0, :, None]),
-                axis=2,
-            ).any(axis=(1, 2))
-            near = keep[meets]
-            if near.size:
-                hc = pf.hand_checker
-                ok_near = hc.approach_free(
-                    t[near],
-                    width[near] / 2.0 + cfg.clearance,
-                    cfg.approach_opening,
-                    cfg.pregrasp_distance,
-                    cfg.approach_steps,
-                )
-                clear[near[~ok_near]] = False
+        clear = np.zeros(rows.size, dtype=bool)
+        near = []
+        for c0 in range(0, rows.size, ROW_CHUNK):
+            deadline.check()  # a block of rows is the unit of work (a bounded caller's deadline)
+            sl = slice(c0, c0 + ROW_CHUNK)
+            clear[sl], c_near = _clear_rows(t[sl], width[sl], cfg, top, pf._clutter)
+            near.append(c_near + c0)
+        near = np.concatenate(near)
+        if near.size:
+            deadline.check()
+            hc = pf.hand_checker
+            ok_near = hc.approach_free(
+                t[near],
+                width[near] / 2.0 + cfg.clearance,
+                cfg.approach_opening,
+                cfg.pregrasp_distance,
+                cfg.approach_steps,
+            )
+            clear[near[~ok_near]] = False
         for i in range(len(ps)):
             out[i][0][rows[clear & (which == i)]] = True
     return out

@@ -141,6 +141,7 @@ class Search:
             CandidateConfig(n_candidates=pc.n_candidates),
             max_depth=pc.max_depth,
             long_depth=pc.long_depth,
+            deadline=self.deadline,
         )
         self.grasp_cands = gc
         self.n_rows = len(gc.poses)

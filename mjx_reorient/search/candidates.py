@@ -37,6 +37,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from scipy.spatial.transform import Rotation, Slerp
 
+from mjx_reorient.deadline import check
 from mjx_reorient.errors import InvalidConfig
 from mjx_reorient.geometry import matrix_to_pose, pose_to_matrix
 from mjx_reorient.motion.prefilter import pose_factor
@@ -146,9 +147,10 @@ def _bases(obj, start_r, goal_r, table_h, cfg: CandidateConfig) -> tuple[np.ndar
     return np.asarray(out_r), heights
 
 
-def _table_masks(table, rots, heights, rows=None) -> np.ndarray:
+def _table_masks(table, rots, heights, rows=None, deadline=None) -> np.ndarray:
     """(B, G) grasps free of the table (hand test with no clutter near) at each base; with
-    ``rows``, only those grasps are tested (the others are False)."""
+    ``rows``, only those grasps are tested (the others are False). Raises
+    :class:`~mjx_reorient.deadline.OutOfTime` before a base once ``deadline`` has passed."""
     g = len(table.grasps.width)
     out = np.zeros((len(rots), g), bool)
     filt, usable = table.filter, table.usable
@@ -158,6 +160,7 @@ def _table_masks(table, rots, heights, rows=None) -> np.ndarray:
         filt.grasps = table.grasps.take(rows)
         usable = usable[rows]
     for i, (r, h) in enumerate(zip(rots, heights, strict=True)):
+        check(deadline)  # one base's hand filter is the unit of work
         t = np.eye(4)
         t[:3, :3], t[:3, 3] = r, [FAR, 0.0, h]
         m = filt.free(matrix_to_pose(t))[0] & usable
@@ -278,6 +281,7 @@ def grasp_candidates(
     config: CandidateConfig | None = None,
     max_depth: int = 2,
     long_depth: int = 0,
+    deadline: float | None = None,
 ) -> GraspCandidates:
     """The grasp-aware candidates of ``problem`` (module docstring).
 
@@ -292,6 +296,8 @@ def grasp_candidates(
         long_depth: when no chain of at most ``max_depth`` poses exists through the set's own
             bases, the shortest chains through every resting orientation of the hull, up to
             this many poses (:func:`~mjx_reorient.search.long_chains.longer`; 0: none longer).
+        deadline: ``time.perf_counter()`` value after which no base's masks are computed
+            (:class:`~mjx_reorient.deadline.OutOfTime` is raised; None: none).
     """
     t0 = time.perf_counter()
     cfg = config or CandidateConfig()
@@ -336,7 +342,7 @@ def grasp_candidates(
         return done([], [], [], [], verdict=v)
     rots, heights = _bases(obj, start_r, goal_r, tb.height, cfg)
     ends = np.flatnonzero(s_mask | g_mask)
-    t_sg = _table_masks(table, rots, heights, ends)
+    t_sg = _table_masks(table, rots, heights, ends, deadline)
     ns = (t_sg & s_mask).sum(1)
     ng = (t_sg & g_mask).sum(1)
     bridge = np.flatnonzero((ns > 0) & (ng > 0))
@@ -372,13 +378,13 @@ def grasp_candidates(
     chains: list[tuple[int, ...]] = []
     verdict = None
     if max_depth >= 2 and (len(poses) == 0 or len(bridge) == 0):
-        full = _table_masks(table, rots, heights)
+        full = _table_masks(table, rots, heights, deadline=deadline)
         nsf, ngf = (full & s_mask).sum(1), (full & g_mask).sum(1)
         fi = full.astype(np.float32)
         share = (fi @ fi.T).astype(int)
         np.fill_diagonal(share, 0)
         paths = _chains(nsf, ngf, share, max_depth, cfg.max_chains)
-        masks_of = lambda r, h: _table_masks(table, r, h)  # noqa: E731
+        masks_of = lambda r, h: _table_masks(table, r, h, deadline=deadline)  # noqa: E731
         if not paths and len(bridge) == 0:  # every resting orientation, chains up to long_depth
             rots, heights, full, paths = long_chains.longer(
                 obj, tb.height, masks_of, (rots, heights, full), s_mask, g_mask, max_depth,

@@ -21,6 +21,7 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
+from mjx_reorient.deadline import OutOfTime  # raised here; named here as before
 from mjx_reorient.geometry import pose_to_matrix
 from mjx_reorient.motion.costs import FAIL_COST, plan_metric
 from mjx_reorient.motion.ik import tcp_pose
@@ -111,10 +112,6 @@ class PriorityConfig:
             raise InvalidConfig(f"pce_from must be 'start' or 'first_plan', got {self.pce_from!r}")
         if not self.prune_slack >= 0:
             raise InvalidConfig(f"prune_slack must be >= 0, got {self.prune_slack}")
-
-
-class OutOfTime(Exception):
-    """The deadline passed before the next segment could be planned (internal to the solvers)."""
 
 
 @dataclass

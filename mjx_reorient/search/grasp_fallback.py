@@ -11,10 +11,15 @@ pair add none.
 
 :func:`retry` runs the solver a second time with that set (:func:`fallback_grasps`) when, and
 only when, the first run ended with the ``no_chain`` verdict, within what is left of the budget;
-a problem the default set solves or refuses otherwise is untouched, so its plan and its first-plan
+the second run, its grasp search included, stops at the first run's deadline (``t0 + budget``:
+:func:`~mjx_reorient.deadline.bounded` around it, checked between units of work), so the solve
+as a whole keeps to its budget; a problem the default set solves or refuses otherwise is untouched, so its plan and its first-plan
 time do not change. When the second run finds no chain either, its ``no_chain`` names the wider
 set; when it finds a chain but no plan in time, its own verdict (``budget_exhausted``, ...) says
-so: the problem is then no longer claimed impossible.
+so: the problem is then no longer claimed impossible. When the budget ends inside the wider set's
+grasp search or its candidates (before the second run has a plan or a verdict of its own), the
+first run's ``no_chain`` is returned, its text saying that the wider set was cut short
+(``stats["grasp_fallback"]["cut_s"]``).
 """
 
 from __future__ import annotations
@@ -24,6 +29,7 @@ from dataclasses import replace
 
 import numpy as np
 
+from mjx_reorient.deadline import OutOfTime, bounded
 from mjx_reorient.motion.collision import DEFAULT_PADDING
 from mjx_reorient.motion.grasp_config import GraspConfig
 from mjx_reorient.motion.grasp_table import default_grasp_config
@@ -90,19 +96,30 @@ def retry(plan: Plan, run, config, t0: float, on_improvement=None) -> Plan:
     info = {"first_verdict": "no_chain", "first_s": round(used, 4)}
     if left < MIN_LEFT_S:
         info["tried"] = False
-        text = f"{stats.get('verdict_detail', '')} (the wider fallback grasp set was not tried: "
-        text += f"{left:.2f} s of the budget left)"
-        return replace(
-            plan,
-            reason=f"no_chain: {text}",
-            stats={**stats, "verdict_detail": text, "grasp_fallback": info},
-        )
+        return _untried(plan, info, f"not tried: {left:.2f} s of the budget left")
     cb = None
     if on_improvement is not None:
         cb = lambda p: on_improvement(_shift(p, used))  # noqa: E731
-    second = _shift(run(replace(config, grasps=wide, budget=left), cb), used)
+    try:
+        with bounded(t0 + config.budget):
+            second = _shift(run(replace(config, grasps=wide, budget=left), cb), used)
+    except OutOfTime:  # in the wider set's grasp search or setup, before any plan or verdict
+        elapsed = time.perf_counter() - t0
+        info.update(tried=True, cut_s=round(elapsed, 4))
+        cut = _untried(plan, info, f"cut short by the budget after {left:.2f} s")
+        return replace(cut, time_s=elapsed)
     s2 = dict(second.stats or {})
     info.update(tried=True, depths=list(wide.finger_depths), alpha=wide.alpha)
+    if (
+        second.status != "solved"
+        and s2.get("verdict") == "budget_exhausted"
+        and "candidates_s" not in s2
+    ):  # the budget ended before the wider set's candidates (its chain proof; the anytime
+        # solver's stats name their time) were built: the first run's proof is all there is
+        elapsed = time.perf_counter() - t0
+        info["cut_s"] = round(elapsed, 4)
+        cut = _untried(plan, info, f"cut short by the budget after {left:.2f} s")
+        return replace(cut, time_s=elapsed)
     s2["grasp_fallback"] = info
     if second.status != "solved" and s2.get("verdict") == "no_chain":
         text = (
@@ -112,3 +129,14 @@ def retry(plan: Plan, run, config, t0: float, on_improvement=None) -> Plan:
         s2["verdict_detail"] = text
         return replace(second, reason=f"no_chain: {text}", stats=s2)
     return replace(second, stats=s2)
+
+
+def _untried(plan: Plan, info: dict, why: str) -> Plan:
+    """The first run's ``no_chain`` ``plan``, its text saying why the wider set gave nothing."""
+    stats = plan.stats or {}
+    text = f"{stats.get('verdict_detail', '')} (the wider fallback grasp set was {why})"
+    return replace(
+        plan,
+        reason=f"no_chain: {text}",
+        stats={**stats, "verdict_detail": text, "grasp_fallback": info},
+    )
