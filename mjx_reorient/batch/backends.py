@@ -194,14 +194,16 @@ def kernel_check_fn(
     chunk: int = 16384,
     compact: bool = True,
     stacked: bool | None = None,
+    split: tuple | None = None,
 ) -> CheckFn:
     """The GPU backend: a jittable per-configuration kernel vmapped over the rows.
 
     With ``compact`` the active rows are gathered to the front and only ``ceil(n_active / chunk)``
     chunks of ``chunk`` rows are evaluated (a loop with a data-dependent trip count), so the cost
     follows the real work: padding rows, finished query slots and points beyond a short edge cost
-    nothing, as they do on the CPU backend. Carrying rows go through a second such loop with the
-    carried-object terms (compiled only when the call may carry).
+    nothing, as they do on the CPU backend. A call that may carry (``carry``) runs its empty-hand
+    and carrying rows through one loop (empty-hand rows first), the carried object's terms
+    against the obstacles only in the chunks that hold a carrying row (see ``split``).
 
     Args:
         check_config: ``check_config(params, q (7,), finger, attach_T or None[, scene=, obj=])
@@ -213,55 +215,97 @@ def kernel_check_fn(
         compact: skip inactive rows (else every row is evaluated, in ``lax.map`` chunks).
         stacked: whether ``params`` is a stack (then ``scene=``/``obj=`` are passed); default:
             detected from a ``SphereModel``'s shapes (False for other pytrees).
+        split: ``(check_robot, held_distance)`` of ``check_config`` (found by itself for
+            ``collision_mjx.check_config``): a call that may carry then runs every row through
+            one program, the carried object's terms only in chunks where some row carries
+            (else two loops, one per kind: each a copy of the kernel in the compiled stage).
     """
+    from mjx_reorient.batch import collision_mjx
+
+    if split is None and check_config is collision_mjx.check_config:
+        split = (collision_mjx.check_robot, collision_mjx.held_distance)
+    far = collision_mjx.FAR
+    if split is not None:
+        check_robot, held_distance = split
     if stacked is None:
         from mjx_reorient.batch.kernel_model import SphereModel, n_scenes
 
         stacked = isinstance(params, SphereModel) and n_scenes(params) is not None
 
+    def kw_of(c):
+        return {"scene": c.scene, "obj": c.obj} if stacked else {}
+
     def one(p, carrying):
         def f(x, c):
-            kw = {"scene": c.scene, "obj": c.obj} if stacked else {}
-            return check_config(p, x, c.finger, c.attach_T if carrying else None, **kw)[0]
+            return check_config(p, x, c.finger, c.attach_T if carrying else None, **kw_of(c))[0]
 
         return jax.vmap(f)
 
-    def run(p, q, sel, ctx, rows, carrying):
+    def mixed(p, x, c, held, live):
+        """Rows that carry or not, through one program: the carried object's own terms run
+        only when some live row of the chunk carries (a ``cond`` outside the ``vmap``)."""
+        sd, T = jax.vmap(
+            lambda x1, c1, h: check_robot(p, x1, c1.finger, c1.attach_T, h, **kw_of(c1))
+        )(x, c, held)
+        hh = held & live
+        dh = jax.lax.cond(
+            jnp.any(hh),
+            lambda: jax.vmap(lambda T1, c1: held_distance(p, T1, **kw_of(c1)))(T, c),
+            lambda: jnp.full(sd.shape, far, sd.dtype),
+        )
+        return jnp.minimum(sd, jnp.where(hh, dh, far)) < 0.0
+
+    def run(p, q, sel, ctx, rows, carrying, held=None):
+        """``carrying``: False (empty hand), True (every row carries) or "mixed" (``held``)."""
         n = q.shape[0]
         c = min(chunk, n)
         nb = -(-n // c)
-        f = one(p, carrying)
+        f = None if carrying == "mixed" else one(p, carrying)
+        if f is None and split is None:
+            # A checker without the split: both kinds through their own loops, as before.
+            return run(p, q, sel & ~held, ctx, rows, False) | run(p, q, sel & held, ctx, rows, True)
 
         def ctx_of(r):
             return jax.tree.map(lambda x: x[r], ctx)
 
+        def chunk_of(ii, start):
+            live = start + jnp.arange(c) < n_live
+            if f is None:
+                return mixed(p, q[ii], ctx_of(rows[ii]), held[ii], live)
+            return f(q[ii], ctx_of(rows[ii]))
+
         if not compact:
+            n_live = n
             pad = nb * c - n
-            qp = jnp.concatenate([q, jnp.broadcast_to(q[:1], (pad, q.shape[1]))]) if pad else q
-            rp = jnp.concatenate([rows, jnp.zeros(pad, rows.dtype)]) if pad else rows
+            ids = jnp.concatenate([jnp.arange(n), jnp.zeros(pad, jnp.int32)]) if pad else None
+            ids = jnp.arange(n) if ids is None else ids
             out = jax.lax.map(
-                lambda a: f(a[0], ctx_of(a[1])), (qp.reshape(nb, c, -1), rp.reshape(nb, c))
+                lambda a: chunk_of(a[0], a[1]), (ids.reshape(nb, c), jnp.arange(nb) * c)
             )
             return out.reshape(-1)[:n] & sel
-        idx = jnp.nonzero(sel, size=nb * c, fill_value=0)[0]
-        n_act = jnp.sum(sel)
+        if f is None:
+            # Empty-hand rows first, then carrying ones: at most one chunk mixes the two.
+            order = jnp.where(sel, held.astype(jnp.int32), 2)
+            idx = jnp.argsort(order, stable=True)
+            if nb * c > n:
+                idx = jnp.concatenate([idx, jnp.zeros(nb * c - n, idx.dtype)])
+        else:
+            idx = jnp.nonzero(sel, size=nb * c, fill_value=0)[0]
+        n_live = jnp.sum(sel)
 
         def body(i, out):
             ii = jax.lax.dynamic_slice_in_dim(idx, i * c, c)
-            return jax.lax.dynamic_update_slice_in_dim(out, f(q[ii], ctx_of(rows[ii])), i * c, 0)
+            return jax.lax.dynamic_update_slice_in_dim(out, chunk_of(ii, i * c), i * c, 0)
 
-        out = jax.lax.fori_loop(0, (n_act + c - 1) // c, body, jnp.zeros(nb * c, bool))
-        live = jnp.arange(nb * c) < n_act
+        out = jax.lax.fori_loop(0, (n_live + c - 1) // c, body, jnp.zeros(nb * c, bool))
+        live = jnp.arange(nb * c) < n_live
         res = jnp.zeros(n, bool).at[jnp.where(live, idx, n)].set(out, mode="drop")
         return res & sel
 
     def fn(p, q, active, ctx, rows, carry):
         if not carry:
             return run(p, q, active, ctx, rows, False)
-        held = ctx.carrying[rows]
-        return run(p, q, active & ~held, ctx, rows, False) | run(
-            p, q, active & held, ctx, rows, True
-        )
+        return run(p, q, active, ctx, rows, "mixed", ctx.carrying[rows])
 
     return CheckFn(fn, params, "gpu", finger)
 

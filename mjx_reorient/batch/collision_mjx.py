@@ -65,7 +65,34 @@ from mjx_reorient.batch.kernel_model import BIG_FIELDS, OBJECT_FIELDS, SCENE_FIE
 from mjx_reorient.errors import InvalidConfig
 from mjx_reorient.world import robot
 
-__all__ = ["BatchChecker", "check_config"]
+__all__ = ["BatchChecker", "check_config", "check_robot", "held_distance"]
+
+
+def _select(params, scene, obj):
+    """The stack, the scene's and object's own fields (``p``) and the indices of one query."""
+    if scene is None:
+        stack = params.replace(
+            **{f: getattr(params, f)[None] for f in SCENE_FIELDS + OBJECT_FIELDS}
+        )
+        scene = obj = 0
+    else:
+        stack = params
+        obj = scene if obj is None else obj
+    sel = {f: getattr(stack, f)[scene] for f in SCENE_FIELDS if f not in BIG_FIELDS}
+    sel.update({f: getattr(stack, f)[obj] for f in OBJECT_FIELDS if f not in BIG_FIELDS})
+    return stack, stack.replace(**sel), scene, obj
+
+
+def _pieces(stack, scene, obj):
+    """Planes and vertices of obstacle polytope ``o`` / object piece ``h`` of this query."""
+
+    def obs_pv(o):
+        return stack.obs_planes[scene, o], stack.obs_verts[scene, o]
+
+    def obj_pv(h):
+        return stack.obj_planes[obj, h], stack.obj_verts[obj, h]
+
+    return obs_pv, obj_pv
 
 
 def check_config(
@@ -100,27 +127,31 @@ def check_config(
         at :data:`FAR`;
         ``collides = signed_distance < 0``.
     """
-    if scene is None:
-        stack = params.replace(
-            **{f: getattr(params, f)[None] for f in SCENE_FIELDS + OBJECT_FIELDS}
-        )
-        scene = obj = 0
-    else:
-        stack = params
-        obj = scene if obj is None else obj
-    sel = {f: getattr(stack, f)[scene] for f in SCENE_FIELDS if f not in BIG_FIELDS}
-    sel.update({f: getattr(stack, f)[obj] for f in OBJECT_FIELDS if f not in BIG_FIELDS})
-    p = stack.replace(**sel)
+    carried = None if attach_T is None else True
+    sd, T = check_robot(params, q, finger, attach_T, carried, scene, obj)
+    if attach_T is not None:
+        sd = jnp.minimum(sd, held_distance(params, T, allow_table, scene, obj))
+    sd = jnp.minimum(sd, FAR)
+    return sd < 0.0, sd
+
+
+def check_robot(params, q, finger, attach_T, carried, scene=None, obj=None):
+    """Every term of :func:`check_config` but the carried object against the obstacles.
+
+    ``carried`` is None (the object rests; ``attach_T`` unused) or a () bool, traced or not:
+    the object is carried at ``attach_T`` when True, at rest when False. So one program serves
+    empty-hand and carrying rows; :func:`held_distance` (at the returned pose) adds the rest.
+
+    Returns:
+        ``(signed_distance, T)``: the smallest distance of these terms minus their padding
+        (uncapped), and the (4, 4) world pose of the object.
+    """
+    stack, p, scene, obj = _select(params, scene, obj)
+    obs_pv, obj_pv = _pieces(stack, scene, obj)
     n_poly, n_obj = stack.obs_planes.shape[1], stack.obj_planes.shape[1]
     # Flat (scene * pieces, planes, 4) views: one gather per refined pair, no per-query copy.
     obs_flat = stack.obs_planes.reshape((-1,) + stack.obs_planes.shape[2:])
     obj_flat = stack.obj_planes.reshape((-1,) + stack.obj_planes.shape[2:])
-
-    def obs_pv(o):
-        return stack.obs_planes[scene, o], stack.obs_verts[scene, o]
-
-    def obj_pv(h):
-        return stack.obj_planes[obj, h], stack.obj_verts[obj, h]
 
     qpos = p.qpos0.at[p.arm_qpos].set(jnp.asarray(q, jnp.float32))
     qpos = qpos.at[p.finger_qpos].set(jnp.asarray(finger, jnp.float32))
@@ -186,7 +217,7 @@ def check_config(
 
     # The object: at rest (an obstacle) or carried by the tcp. Robot spheres and boxes are
     # tested in the object's frame, where its pieces' planes are stored.
-    if attach_T is None:
+    if carried is None:
         T = p.object_T
         m_sph, m_box = p.m_sph_obj, p.m_box_obj
     else:
@@ -195,6 +226,10 @@ def check_config(
         tcp = tcp.at[:3, 3].set(site_xpos[p.tcp_site])
         T = tcp @ jnp.asarray(attach_T, jnp.float32)
         m_sph, m_box = p.m_sph_held, p.m_box_held
+        if carried is not True:  # traced: each row carries or not
+            T = jnp.where(carried, T, p.object_T)
+            m_sph = jnp.where(carried, m_sph, p.m_sph_obj)
+            m_box = jnp.where(carried, m_box, p.m_box_obj)
     R, t = T[:3, :3], T[:3, 3]
     c_o = (c - t) @ R  # sphere centres in the object frame
     lb = _sdf_box(c_o[:, None], p.obj_obb_pos[None], p.obj_obb_rot[None], p.obj_obb_half[None])
@@ -221,45 +256,57 @@ def check_config(
         return _sat_box_poly(bpos_o[k], brot_o[k], bhalf[k], *obj_pv(h))
 
     dists.append(_refine(lb, NEAR_BOX_PAIRS, box_obj))
-    if attach_T is not None:
-        # The carried object's pieces (their bounding boxes, in the world) vs obstacles.
-        hpos = p.obj_obb_pos @ R.T + t
-        hrot = jnp.einsum("ij,hjl->hil", R, p.obj_obb_rot)
-        hhalf = p.obj_obb_half
-        n_box = p.obs_box_pos.shape[0]
-        lb = _sat_box_box(
-            hpos[:, None], hrot[:, None], hhalf[:, None],
-            p.obs_box_pos[None], p.obs_box_rot[None], p.obs_box_half[None],
-        )  # fmt: skip
-        m_ob = p.m_held_box & ~(jnp.asarray(allow_table) & p.obs_box_is_table)
-        lb = jnp.where(m_ob[None] & p.obj_valid[:, None], lb, FAR)
-
-        def held_box(i):
-            h, b = i // n_box, i % n_box
-            # The obstacle box in the object frame against the piece's own planes.
-            pos = (p.obs_box_pos[b] - t) @ R
-            rot = R.T @ p.obs_box_rot[b]
-            return _sat_box_poly(pos, rot, p.obs_box_half[b], *obj_pv(h))
-
-        dists.append(_refine(lb, NEAR_BOX_PAIRS, held_box))
-        lb = _sat_box_box(
-            hpos[:, None], hrot[:, None], hhalf[:, None],
-            p.obs_obb_pos[None], p.obs_obb_rot[None], p.obs_obb_half[None],
-        )  # fmt: skip
-        lb = jnp.where(p.m_held_poly[None] & p.obj_valid[:, None], lb, FAR)
-
-        def held_poly(i):
-            h, o = i // n_poly, i % n_poly
-            pl, vt = obj_pv(h)
-            return _sat_poly_poly(_move_planes(pl, T), _move_points(vt, T), *obs_pv(o))
-
-        dists.append(_refine(lb, NEAR_BOX_PAIRS, held_poly))
-
     sd = jnp.minimum(
         jnp.min(jnp.stack(dists)) - p.padding, jnp.min(jnp.stack(self_d)) - p.self_padding
     )
-    sd = jnp.minimum(sd, FAR)
-    return sd < 0.0, sd
+    return sd, T
+
+
+def held_distance(params, T, allow_table=False, scene=None, obj=None):
+    """The carried object's pieces at world pose ``T`` (4, 4) against the obstacles.
+
+    Returns the smallest distance lower bound minus ``padding`` (uncapped); with
+    :func:`check_robot` it completes :func:`check_config` of a carrying configuration
+    (the minimum of the two is its signed distance before the cap at :data:`FAR`).
+    """
+    stack, p, scene, obj = _select(params, scene, obj)
+    obs_pv, obj_pv = _pieces(stack, scene, obj)
+    n_poly = stack.obs_planes.shape[1]
+    R, t = T[:3, :3], T[:3, 3]
+    dists = []
+    # The carried object's pieces (their bounding boxes, in the world) vs obstacles.
+    hpos = p.obj_obb_pos @ R.T + t
+    hrot = jnp.einsum("ij,hjl->hil", R, p.obj_obb_rot)
+    hhalf = p.obj_obb_half
+    n_box = p.obs_box_pos.shape[0]
+    lb = _sat_box_box(
+        hpos[:, None], hrot[:, None], hhalf[:, None],
+        p.obs_box_pos[None], p.obs_box_rot[None], p.obs_box_half[None],
+    )  # fmt: skip
+    m_ob = p.m_held_box & ~(jnp.asarray(allow_table) & p.obs_box_is_table)
+    lb = jnp.where(m_ob[None] & p.obj_valid[:, None], lb, FAR)
+
+    def held_box(i):
+        h, b = i // n_box, i % n_box
+        # The obstacle box in the object frame against the piece's own planes.
+        pos = (p.obs_box_pos[b] - t) @ R
+        rot = R.T @ p.obs_box_rot[b]
+        return _sat_box_poly(pos, rot, p.obs_box_half[b], *obj_pv(h))
+
+    dists.append(_refine(lb, NEAR_BOX_PAIRS, held_box))
+    lb = _sat_box_box(
+        hpos[:, None], hrot[:, None], hhalf[:, None],
+        p.obs_obb_pos[None], p.obs_obb_rot[None], p.obs_obb_half[None],
+    )  # fmt: skip
+    lb = jnp.where(p.m_held_poly[None] & p.obj_valid[:, None], lb, FAR)
+
+    def held_poly(i):
+        h, o = i // n_poly, i % n_poly
+        pl, vt = obj_pv(h)
+        return _sat_poly_poly(_move_planes(pl, T), _move_points(vt, T), *obs_pv(o))
+
+    dists.append(_refine(lb, NEAR_BOX_PAIRS, held_poly))
+    return jnp.min(jnp.stack(dists)) - p.padding
 
 
 class BatchChecker:
