@@ -29,13 +29,13 @@ from mjx_reorient.motion.plan import (
     load_plan_scene,
     plan_paths,
     save_plan,
-    scene_mismatch,
 )
 from mjx_reorient.world import robot
 from mjx_reorient.world.library import load_library_object
 from mjx_reorient.world.placements import stable_placements
 from mjx_reorient.world.problem import Clutter, Problem, save_problem
 from mjx_reorient.world.scene import Scene, write_scene_xml
+from mjx_reorient.world.scene_match import scene_mismatch
 
 # ---------------------------------------------------------------------------------------------
 # Test-only plan builder

@@ -3,10 +3,10 @@ restarts, verified in one vectorized pass instead of one ``mj_kinematics`` per r
 
 :func:`solve_dls_rows` gives, for every row, what ``solve_ik_batch(model, targets, q_init,
 IKConfig(solver="dls", n_seeds=0, ...))`` gives: the same damped-least-squares run
-(``ik._dls_run`` on the same starts), and ``ok`` equal to that result's ``success``. Only the
+(``ik_dh.dls_run`` on the same starts), and ``ok`` equal to that result's ``success``. Only the
 verification differs in how it is computed: ``solve_ik_batch`` builds an :class:`IKResult` per
 row after an independent ``mj_kinematics`` of it (about 20 µs a row in Python); here the tcp of
-every row comes from Franka's DH chain at once (``ik._dh_chain``, the table the MJCF is written
+every row comes from Franka's DH chain at once (``ik_dh.dh_chain``, the table the MJCF is written
 from) and only rows whose position or rotation error lies within :data:`MARGIN` of a tolerance
 are verified by ``mj_kinematics`` as before. The DH chain is checked once per model against
 ``mj_kinematics`` at fixed configurations; a model whose arm differs from the table by more than
@@ -23,7 +23,7 @@ from __future__ import annotations
 import numpy as np
 
 from mjx_reorient.errors import InvalidConfig, InvalidPose
-from mjx_reorient.motion import ik
+from mjx_reorient.motion import ik, ik_dh
 from mjx_reorient.world import robot
 
 __all__ = ["solve_dls_rows", "walk_lines", "MARGIN", "AGREE"]
@@ -46,7 +46,7 @@ def _dh_agrees(ctx) -> bool:
         return hit[1]
     rng = np.random.default_rng(0)
     q = rng.uniform(ctx.lower, ctx.upper, size=(32, 7))
-    dh = ctx.base @ ik._dh_chain(q)[0]
+    dh = ctx.base @ ik_dh.dh_chain(q)[0]
     mj = np.stack([ctx.fk(x) for x in q])
     ok = bool(np.abs(dh - mj).max() <= AGREE)
     _AGREES[id(ctx.model)] = (ctx.model, ok)
@@ -60,7 +60,7 @@ def _verified(ctx, q: np.ndarray, targets: np.ndarray, cfg: ik.IKConfig) -> np.n
     if n == 0:
         return inside
     if _dh_agrees(ctx):
-        pos, rot = ik._errors(ctx.base @ ik._dh_chain(q)[0], targets)
+        pos, rot = ik._errors(ctx.base @ ik_dh.dh_chain(q)[0], targets)
         ok = (pos <= cfg.pos_tol) & (rot <= cfg.rot_tol) & inside
         near = (np.abs(pos - cfg.pos_tol) <= MARGIN) | (np.abs(rot - cfg.rot_tol) <= MARGIN)
         near |= ~np.isfinite(pos) | ~np.isfinite(rot)
@@ -73,18 +73,18 @@ def _verified(ctx, q: np.ndarray, targets: np.ndarray, cfg: ik.IKConfig) -> np.n
 
 
 # ---------------------------------------------------------------------------------------------
-# The DLS iteration of ik._dls_run with fewer numpy calls per iteration
+# The DLS iteration of ik_dh.dls_run with fewer numpy calls per iteration
 
 
 def _scan_template():
     """Per joint ``RotX(alpha) TransX(a) RotZ(q) TransZ(d)`` at q = 0 with its rotation's first two
     columns zeroed (filled per q from the cos and sin factors below), and the tool; (8, 4, 4)."""
     m = np.zeros((8, 4, 4))
-    m[:7] = ik._DH_FIXED
-    m[:7, :3, 3] = ik._DH_FIXED[:, :3, 3] + robot.DH_D[:, None] * ik._DH_FIXED[:, :3, 2]
+    m[:7] = ik_dh.DH_FIXED
+    m[:7, :3, 3] = ik_dh.DH_FIXED[:, :3, 3] + robot.DH_D[:, None] * ik_dh.DH_FIXED[:, :3, 2]
     m[:7, :3, :2] = 0.0
-    m[7] = ik._DH_TOOL
-    ca, sa = ik._DH_FIXED[:, 1, 1], ik._DH_FIXED[:, 2, 1]
+    m[7] = ik_dh.DH_TOOL
+    ca, sa = ik_dh.DH_FIXED[:, 1, 1], ik_dh.DH_FIXED[:, 2, 1]
     c, s = np.zeros((7, 3, 2)), np.zeros((7, 3, 2))
     c[:, 0, 0], c[:, 1, 1], c[:, 2, 1] = 1.0, ca, sa
     s[:, 0, 1], s[:, 1, 0], s[:, 2, 0] = -1.0, ca, sa
@@ -98,7 +98,7 @@ _SCAN_MAX = 128  # rows up to which the prefix-product chain is the cheaper one 
 
 
 def _chain_scan(q: np.ndarray):
-    """``ik._dh_chain`` as prefix products of the 8 joint and tool transforms (three batched
+    """``ik_dh.dh_chain`` as prefix products of the 8 joint and tool transforms (three batched
     matmuls, Hillis-Steele): few numpy calls, for few rows. Returns tcp (N, 3, 4), joint axes
     (N, 7, 3) and points on them (N, 7, 3), base frame."""
     m = np.empty((len(q), 8, 4, 4))
@@ -110,7 +110,7 @@ def _chain_scan(q: np.ndarray):
 
 
 def _chain_columns(q: np.ndarray):
-    """``ik._dh_chain`` column by column ((N, 3) arrays; RotX(+-pi/2) as a swap of columns):
+    """``ik_dh.dh_chain`` column by column ((N, 3) arrays; RotX(+-pi/2) as a swap of columns):
     cheap per row, for many rows. Same returns as :func:`_chain_scan`."""
     n = len(q)
     c, s = np.cos(q), np.sin(q)
@@ -131,7 +131,7 @@ def _chain_columns(q: np.ndarray):
         if robot.DH_D[i]:
             p = p + robot.DH_D[i] * z
         points[:, i] = p
-    tool = ik._DH_TOOL
+    tool = ik_dh.DH_TOOL
     t = np.empty((n, 3, 4))
     t[:, :, 0] = tool[0, 0] * x + tool[1, 0] * y
     t[:, :, 1] = tool[0, 1] * x + tool[1, 1] * y
@@ -144,7 +144,7 @@ _R1, _R2 = (np.array([2, 0, 1]), np.array([1, 2, 0])), (np.array([1, 2, 0]), np.
 
 
 def _rotvec(r: np.ndarray) -> np.ndarray:
-    """``ik._rotvec`` (the same operations) without its ``errstate`` context per call."""
+    """``ik_dh.rotvec`` (the same operations) without its ``errstate`` context per call."""
     ang = np.arccos(np.clip((np.trace(r, axis1=1, axis2=2) - 1.0) / 2.0, -1.0, 1.0))
     v = r[:, _R1[0], _R1[1]] - r[:, _R2[0], _R2[1]]
     scale = np.full(len(r), 0.5)
@@ -152,17 +152,17 @@ def _rotvec(r: np.ndarray) -> np.ndarray:
     out = scale[:, None] * v
     near_pi = ang > np.pi - 1e-3
     if np.any(near_pi):
-        out[near_pi] = ik._rotvec(r[near_pi])
+        out[near_pi] = ik_dh.rotvec(r[near_pi])
     return out
 
 
 def _dls_run(ctx, q0: np.ndarray, targets: np.ndarray, cfg: ik.IKConfig):
-    """``ik._dls_run``: the same damped-least-squares steps and stops (a row stops once within
+    """``ik_dh.dls_run``: the same damped-least-squares steps and stops (a row stops once within
     half the tolerances or after ``max_iters`` steps; a joint pinned at a limit and pushed
     further is taken out of its step; steps capped at ``max_step``, clipped into the limits),
     computed with about half the numpy calls per iteration (every active row has taken the same
     number of steps, so no per-row counters; arrays are compacted only when a row stops). The
-    results agree with ``ik._dls_run``'s to round-off (about 1e-12 rad on rows that converge).
+    results agree with ``ik_dh.dls_run``'s to round-off (about 1e-12 rad on rows that converge).
     Returns (N, 7) final configurations and (N,) steps taken."""
     tgt = ctx.base_inv @ targets
     q = np.array(q0, float)
@@ -199,11 +199,11 @@ def _dls_run(ctx, q0: np.ndarray, targets: np.ndarray, cfg: ik.IKConfig):
         jt[..., :3] = axes[..., _C1] * d[..., _C2] - axes[..., _C2] * d[..., _C1]  # np.cross's
         jt[..., 3:] = axes
         jac = np.swapaxes(jt, 1, 2)
-        dq = ik._dls_step(jac, e, lam)
+        dq = ik_dh.dls_step(jac, e, lam)
         pinned = ((qa <= lo_pin) & (dq < 0)) | ((qa >= hi_pin) & (dq > 0))
         rows = np.flatnonzero(pinned.any(axis=1))
         if rows.size:
-            dq[rows] = ik._dls_step(jac[rows] * ~pinned[rows, None, :], e[rows], lam)
+            dq[rows] = ik_dh.dls_step(jac[rows] * ~pinned[rows, None, :], e[rows], lam)
         scale = np.maximum(1.0, np.abs(dq).max(axis=1) / cfg.max_step)
         qa = np.minimum(np.maximum(qa + dq / scale[:, None], lo), hi)  # np.clip's
     return q, iters

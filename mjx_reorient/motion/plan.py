@@ -24,15 +24,16 @@ relative to the plan file::
      "solver": "es", "stats": {...}}
 
 :func:`load_plan` reads both referenced files: the problem, and the scene MJCF, which must compile
-to the same geometry as the problem's scene (else the plan is refused). The kinematic check of a
-plan lives in :mod:`mjx_reorient.motion.check`.
+to the same geometry as the problem's scene (else the plan is refused;
+:mod:`~mjx_reorient.world.scene_match`). The fields' checked values come from
+:mod:`~mjx_reorient.motion.plan_fields`; the kinematic check of a plan lives in
+:mod:`mjx_reorient.motion.check`.
 """
 
 from __future__ import annotations
 
 import json
 import math
-import numbers
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -42,8 +43,10 @@ import numpy as np
 from mjx_reorient.errors import InvalidPlan, ReorientError
 from mjx_reorient.geometry import quat_to_matrix, rotation_angle
 from mjx_reorient.jsonio import read_json
+from mjx_reorient.motion.plan_fields import _array, _fail, _number, _pose, _short
 from mjx_reorient.world import robot
 from mjx_reorient.world.problem import Problem, load_problem, save_problem
+from mjx_reorient.world.scene_match import scene_mismatch
 
 __all__ = [
     "FORMAT",
@@ -55,7 +58,6 @@ __all__ = [
     "load_plan",
     "plan_paths",
     "load_plan_scene",
-    "scene_mismatch",
     "pose_error",
 ]
 
@@ -77,62 +79,6 @@ _REQUIRED = (
     "steps",
 )
 _OPTIONAL = ("reason", "scene", "cost", "time_s", "first_solution_s", "anytime", "solver", "stats")
-
-
-def _fail(msg: str) -> InvalidPlan:
-    return InvalidPlan(" ".join(str(msg).split()))
-
-
-def _array(value, shape: tuple, what: str) -> np.ndarray:
-    """``value`` as a finite float array of ``shape`` (-1 = any length), else InvalidPlan."""
-    try:
-        a = np.asarray(value, dtype=float)
-    except (TypeError, ValueError):
-        raise _fail(
-            f"{what}: expected numbers of shape {_shape_str(shape)}, got {_short(value)}"
-        ) from None
-    ok = a.ndim == len(shape) and all(
-        s == -1 or s == n for s, n in zip(shape, a.shape, strict=False)
-    )
-    if not ok:
-        raise _fail(f"{what}: expected shape {_shape_str(shape)}, got {a.shape}")
-    if not np.all(np.isfinite(a)):
-        raise _fail(f"{what}: contains NaN or infinite values")
-    return a
-
-
-def _shape_str(shape: tuple) -> str:
-    return (
-        "("
-        + ", ".join("N" if s == -1 else str(s) for s in shape)
-        + ("," if len(shape) == 1 else "")
-        + ")"
-    )
-
-
-def _short(value) -> str:
-    s = repr(value)
-    return s if len(s) <= 60 else s[:57] + "..."
-
-
-def _number(value, what: str, optional: bool = False) -> float | None:
-    if value is None and optional:
-        return None
-    if isinstance(value, (bool, np.bool_)) or not isinstance(value, numbers.Real):
-        raise _fail(f"{what}: expected a number, got {_short(value)}")
-    if not math.isfinite(value):
-        raise _fail(f"{what}: must be finite, got {value}")
-    return float(value)
-
-
-def _pose(value, what: str) -> np.ndarray:
-    p = _array(value, (7,), what)
-    n = float(np.linalg.norm(p[3:]))
-    if abs(n - 1.0) > 1e-3:
-        raise _fail(f"{what}: quaternion norm is {n:.6f}, expected 1 (w-first unit quaternion)")
-    p = p.copy()
-    p[3:] /= n
-    return p
 
 
 @dataclass(frozen=True, eq=False)
@@ -517,81 +463,6 @@ def load_plan_scene(path: str | Path):
             f"{path}: scene file {scene_path} does not match problem file {problem_path}: {why}"
         )
     return plan, problem, scene
-
-
-# Tolerances in [m] and quaternion units. A mesh geom's frame is its principal inertia frame,
-# which MuJoCo recomputes from the vertices that the scene file prints at 6 to 8 digits: read back,
-# near-equal principal moments may swap axes (the frame turns by 90 deg, the mesh with it). So a
-# mesh geom is compared by its vertices in its body's frame, not by its frame and size.
-_SCENE_FIELDS = (
-    ("geom_type", 0.0),
-    ("geom_bodyid", 0.0),
-    ("geom_dataid", 0.0),
-    ("geom_contype", 0.0),
-    ("geom_conaffinity", 0.0),
-    ("geom_size", 1e-5),
-    ("geom_pos", 1e-5),
-    ("geom_quat", 1e-5),
-    ("body_parentid", 0.0),
-    ("body_pos", 1e-5),
-    ("body_quat", 1e-5),
-    ("qpos0", 1e-5),
-    ("mesh_vertnum", 0.0),
-)
-_MESH_FRAME_FIELDS = ("geom_size", "geom_pos", "geom_quat")
-_MESH_VERT_TOL = 1e-4
-"""[m] between a mesh geom's vertices in its body frame in the two models."""
-
-
-def _mesh_vertices(m: mujoco.MjModel, g: int) -> np.ndarray:
-    """(V, 3) vertices of mesh geom ``g`` in its body's frame [m]."""
-    d = int(m.geom_dataid[g])
-    v = m.mesh_vert[m.mesh_vertadr[d] : m.mesh_vertadr[d] + m.mesh_vertnum[d]]
-    rot = np.empty(9)
-    mujoco.mju_quat2Mat(rot, m.geom_quat[g])
-    return v @ rot.reshape(3, 3).T + m.geom_pos[g]
-
-
-def scene_mismatch(a: mujoco.MjModel, b: mujoco.MjModel) -> str | None:
-    """Why two scene models differ in their collision geometry, or None if they agree.
-
-    Compares the geom and body names, the fields of :data:`_SCENE_FIELDS` (types, sizes,
-    poses, the initial ``qpos``), each within its tolerance, and every mesh geom's vertices in
-    its body's frame.
-    """
-    for what, n_a, n_b in (("geoms", a.ngeom, b.ngeom), ("bodies", a.nbody, b.nbody)):
-        if n_a != n_b:
-            return f"{n_a} {what} against {n_b}"
-    for i in range(a.ngeom):
-        if a.geom(i).name != b.geom(i).name:
-            return f"geom {i} is {a.geom(i).name!r}, expected {b.geom(i).name!r}"
-    for i in range(a.nbody):
-        if a.body(i).name != b.body(i).name:
-            return f"body {i} is {a.body(i).name!r}, expected {b.body(i).name!r}"
-    is_mesh = np.asarray(a.geom_type) == mujoco.mjtGeom.mjGEOM_MESH
-    for name, tol in _SCENE_FIELDS:
-        x, y = np.asarray(getattr(a, name)), np.asarray(getattr(b, name))
-        if x.shape != y.shape:
-            return f"{name} has shape {x.shape}, expected {y.shape}"
-        if x.size == 0:
-            continue
-        err = np.abs(x.astype(float) - y.astype(float)).reshape(len(x), -1).max(axis=1)
-        if name in _MESH_FRAME_FIELDS:
-            err[is_mesh[: len(err)]] = 0.0  # compared by their vertices below
-        bad = np.flatnonzero(err > tol)
-        if len(bad):
-            i = int(bad[0])
-            owner = ""
-            if name.startswith("geom_"):
-                owner = f" of geom {a.geom(i).name or i!r}"
-            elif name.startswith("body_"):
-                owner = f" of body {a.body(i).name or i!r}"
-            return f"{name}{owner} differs by {err[i]:.3g}"
-    for g in np.flatnonzero(is_mesh):
-        err = float(np.abs(_mesh_vertices(a, int(g)) - _mesh_vertices(b, int(g))).max())
-        if err > _MESH_VERT_TOL:
-            return f"vertices of mesh geom {a.geom(int(g)).name or int(g)!r} differ by {err:.3g} m"
-    return None
 
 
 def pose_error(a: np.ndarray, b: np.ndarray) -> tuple[float, float]:
