@@ -10,6 +10,7 @@ import time
 
 import numpy as np
 import pytest
+from problem_files import FLAT, box_problem_file
 from solver_model import write_test_model
 
 from mjx_reorient.cli.main import main
@@ -227,19 +228,9 @@ def test_priority_config_validates():
 
 def _mesh_problem(folder, name="cube"):
     """A user mesh (an STL written here) and two poses: all a user needs."""
-    import trimesh
-
-    trimesh.creation.box(extents=(0.05, 0.05, 0.05)).export(folder / f"{name}.stl")
     q = [np.cos(np.pi / 12), 0.0, 0.0, np.sin(np.pi / 12)]  # 30 deg about z
-    data = {
-        "format": "mjx_reorient.problem/1",
-        "object": {"mesh": f"{name}.stl"},
-        "start_pose": [0.45, -0.12, 0.025, 1.0, 0.0, 0.0, 0.0],
-        "goal_pose": [0.5, 0.12, 0.025, *q],
-    }
-    path = folder / f"{name}.json"
-    path.write_text(json.dumps(data))
-    return path
+    start, goal = [0.45, -0.12, 0.025, *FLAT], [0.5, 0.12, 0.025, *q]
+    return box_problem_file(folder, (0.05, 0.05, 0.05), start, goal, name=name, mesh=name)
 
 
 def test_solve_batch_with_a_user_mesh(tmp_path, problem, model_dir, capsys):

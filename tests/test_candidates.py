@@ -7,6 +7,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from problem_files import FLAT, box_problem_file
 
 from mjx_reorient.search.candidates import CandidateConfig, _chains, grasp_candidates
 from mjx_reorient.search.verdicts import VERDICTS, Verdict, no_plan_verdict
@@ -17,19 +18,10 @@ BENT = ROOT / "experiments/results/2026-12-15/user_meshes/problems/u04_bent_04.j
 
 def _slab_problem(folder: Path) -> Path:
     """A slab flipped upside down: no grasp from above at the start is one at the goal."""
-    import trimesh
-
     ext = (0.10, 0.05, 0.022)
-    trimesh.creation.box(extents=ext).export(folder / "slab.stl")
-    data = {
-        "format": "mjx_reorient.problem/1",
-        "object": {"mesh": "slab.stl"},
-        "start_pose": [0.45, -0.15, ext[2] / 2, 1.0, 0.0, 0.0, 0.0],
-        "goal_pose": [0.5, 0.15, ext[2] / 2, 0.0, 1.0, 0.0, 0.0],
-    }
-    path = folder / "slab.json"
-    path.write_text(json.dumps(data))
-    return path
+    start = [0.45, -0.15, ext[2] / 2, *FLAT]
+    goal = [0.5, 0.15, ext[2] / 2, 0.0, 1.0, 0.0, 0.0]
+    return box_problem_file(folder, ext, start, goal, name="slab", mesh="slab")
 
 
 @pytest.fixture(scope="module")

@@ -4,10 +4,10 @@ retreats fall back to straight up (motion/clear_moves.py)."""
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 
 import pytest
+from problem_files import FLAT, box_clutter, box_problem_file
 
 EXT = (0.10, 0.05, 0.022)  # the slab [m]
 
@@ -15,24 +15,11 @@ EXT = (0.10, 0.05, 0.022)  # the slab [m]
 def _beside_tall_box(folder: Path, gap: float = 0.001) -> Path:
     """A slab moved 0.3 m across the table; at the start its +x end is ``gap`` from a box
     12 cm tall (the lift is 8 cm)."""
-    import trimesh
-
-    trimesh.creation.box(extents=EXT).export(folder / "slab.stl")
     start = [0.50, -0.15, EXT[2] / 2]
     half = [0.03, 0.04, 0.06]
-    data = {
-        "format": "mjx_reorient.problem/1",
-        "object": {"mesh": "slab.stl"},
-        "start_pose": [*start, 1.0, 0.0, 0.0, 0.0],
-        "goal_pose": [0.50, 0.15, EXT[2] / 2, 1.0, 0.0, 0.0, 0.0],
-        "clutter": [
-            {"box": half, "pose": [start[0] + EXT[0] / 2 + gap + half[0], start[1], half[2],
-                                   1.0, 0.0, 0.0, 0.0]}
-        ],
-    }  # fmt: skip
-    path = folder / "beside_box.json"
-    path.write_text(json.dumps(data))
-    return path
+    box = box_clutter(half, [start[0] + EXT[0] / 2 + gap + half[0], start[1], half[2], *FLAT])
+    goal = [0.50, 0.15, EXT[2] / 2, *FLAT]
+    return box_problem_file(folder, EXT, [*start, *FLAT], goal, [box], "beside_box", "slab")
 
 
 def _solve(path, budget=20.0):

@@ -2,12 +2,12 @@
 
 from __future__ import annotations
 
-import json
 from dataclasses import replace
 
 import numpy as np
 import pytest
 import trimesh
+from problem_files import FLAT, box_problem_file
 
 from mjx_reorient.motion import grasp_hold, grasps
 from mjx_reorient.motion.grasp_config import GraspConfig
@@ -96,16 +96,9 @@ def test_the_hold_is_finite_and_in_range_for_library_objects():
 
 def test_off_keeps_the_grasps_and_the_old_ranking(tmp_path):
     ext = (0.12, 0.04, 0.03)
-    trimesh.creation.box(extents=ext).export(tmp_path / "bar.stl")
-    data = {
-        "format": "mjx_reorient.problem/1",
-        "object": {"mesh": "bar.stl", "scale": 1.0},
-        "start_pose": [0.5, 0.1, ext[2] / 2, 1.0, 0.0, 0.0, 0.0],
-        "goal_pose": [0.5, -0.15, ext[2] / 2, 0.0, 1.0, 0.0, 0.0],
-        "clutter": [],
-    }
-    (tmp_path / "p.json").write_text(json.dumps(data))
-    problem = load_problem(tmp_path / "p.json")
+    start = [0.5, 0.1, ext[2] / 2, *FLAT]
+    goal = [0.5, -0.15, ext[2] / 2, 0.0, 1.0, 0.0, 0.0]
+    problem = load_problem(box_problem_file(tmp_path, ext, start, goal, mesh="bar", scale=1.0))
     sq = Sequencer(problem)
     on = GraspTable(sq, 0.07, GraspTable.default_config(sq, hold_weight=1.0))
     off = GraspTable(sq, 0.07)

@@ -3,11 +3,9 @@ faces that the closing line crosses at a slant; the grasp table plans with seate
 
 from __future__ import annotations
 
-import json
-
 import numpy as np
 import pytest
-import trimesh
+from problem_files import FLAT, box_problem_file
 
 from mjx_reorient.errors import InvalidConfig
 from mjx_reorient.motion import grasps
@@ -39,16 +37,9 @@ def test_seat_tilt_of_parallel_and_wedge_faces():
 @pytest.fixture(scope="module")
 def bar(tmp_path_factory):
     tmp = tmp_path_factory.mktemp("seat")
-    trimesh.creation.box(extents=EXT).export(tmp / "bar.stl")
-    data = {
-        "format": "mjx_reorient.problem/1",
-        "object": {"mesh": "bar.stl", "scale": 1.0},
-        "start_pose": [0.5, 0.1, EXT[2] / 2, 1.0, 0.0, 0.0, 0.0],
-        "goal_pose": [0.5, -0.15, EXT[2] / 2, 0.0, 1.0, 0.0, 0.0],
-        "clutter": [],
-    }
-    (tmp / "p.json").write_text(json.dumps(data))
-    return load_problem(tmp / "p.json")
+    start = [0.5, 0.1, EXT[2] / 2, *FLAT]
+    goal = [0.5, -0.15, EXT[2] / 2, 0.0, 1.0, 0.0, 0.0]
+    return load_problem(box_problem_file(tmp, EXT, start, goal, mesh="bar", scale=1.0))
 
 
 def _box_tilts(contacts) -> np.ndarray:

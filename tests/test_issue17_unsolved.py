@@ -7,6 +7,7 @@ import json
 from pathlib import Path
 
 import numpy as np
+from problem_files import FLAT, box_clutter, box_problem_file
 
 from mjx_reorient.search.chain_proof import fewest_poses
 from mjx_reorient.search.verdicts import no_plan_verdict
@@ -17,22 +18,12 @@ EXT = (0.10, 0.05, 0.022)  # the slab [m]
 def _slab_near_box(folder: Path, gap: float) -> Path:
     """A slab moved 0.3 m across the table (no reorientation) to a goal ``gap`` [m] from a
     box's face (the box stands beside the goal's +x end)."""
-    import trimesh
-
-    trimesh.creation.box(extents=EXT).export(folder / "slab.stl")
     goal = [0.50, 0.15, EXT[2] / 2]
     half = [0.03, 0.04, 0.035]
     box_x = goal[0] + EXT[0] / 2 + gap + half[0]
-    data = {
-        "format": "mjx_reorient.problem/1",
-        "object": {"mesh": "slab.stl"},
-        "start_pose": [0.50, -0.15, EXT[2] / 2, 1.0, 0.0, 0.0, 0.0],
-        "goal_pose": [*goal, 1.0, 0.0, 0.0, 0.0],
-        "clutter": [{"box": half, "pose": [box_x, goal[1], half[2], 1.0, 0.0, 0.0, 0.0]}],
-    }
-    path = folder / "slab_near_box.json"
-    path.write_text(json.dumps(data))
-    return path
+    start = [0.50, -0.15, EXT[2] / 2, *FLAT]
+    box = box_clutter(half, [box_x, goal[1], half[2], *FLAT])
+    return box_problem_file(folder, EXT, start, [*goal, *FLAT], [box], "slab_near_box", "slab")
 
 
 def test_goal_inside_the_padding_is_planned(tmp_path):

@@ -9,6 +9,7 @@ from types import SimpleNamespace
 
 import numpy as np
 import pytest
+from problem_files import box_problem_file
 
 from mjx_reorient.search.long_chains import paths
 
@@ -51,22 +52,16 @@ def test_a_verdict_needs_more_than_long_depth():
 
 
 def _box_problem(tmp_path):
-    import json
-
-    import trimesh
 
     from mjx_reorient.world.problem import load_problem
 
     ext = (0.06, 0.04, 0.03)
-    trimesh.creation.box(extents=ext).export(tmp_path / "box.stl")
     flat = [0.5, 0.0, ext[2] / 2, 1.0, 0.0, 0.0, 0.0]
-    data = {"format": "mjx_reorient.problem/1", "object": {"mesh": "box.stl"},
-            "start_pose": flat, "goal_pose": [0.5, 0.2, *flat[2:]]}  # fmt: skip
-    (tmp_path / "p.json").write_text(json.dumps(data))
+    path = box_problem_file(tmp_path, ext, flat, [0.5, 0.2, *flat[2:]])
     t = math.radians(30.0)
     edge = [0.4, 0.1, ext[1] / 2 * math.sin(t) + ext[2] / 2 * math.cos(t),
             math.cos(t / 2), math.sin(t / 2), 0.0, 0.0]  # fmt: skip
-    return load_problem(tmp_path / "p.json"), np.array([flat, edge, [0.3, -0.1, *flat[2:]]])
+    return load_problem(path), np.array([flat, edge, [0.3, -0.1, *flat[2:]]])
 
 
 def test_rest_screen_rejects_a_placement_the_object_leaves(tmp_path, monkeypatch):

@@ -4,11 +4,9 @@ them as without."""
 
 from __future__ import annotations
 
-import json
-
 import numpy as np
 import pytest
-import trimesh
+from problem_files import box_clutter, box_problem_file
 
 from mjx_reorient.motion.grasp_table import GraspTable
 from mjx_reorient.motion.prefilter import hand_masks
@@ -28,20 +26,14 @@ def _yaw(a):
 @pytest.fixture(scope="module")
 def problem(tmp_path_factory):
     tmp = tmp_path_factory.mktemp("prefilter")
-    trimesh.creation.box(extents=BOX).export(tmp / "box.stl")
     h = BOX[2] / 2
-    data = {
-        "format": "mjx_reorient.problem/1",
-        "object": {"mesh": "box.stl", "scale": 1.0},
-        "start_pose": [0.5, 0.1, h, *_yaw(0.2)],
-        "goal_pose": [0.5, -0.15, h, 0.0, 1.0, 0.0, 0.0],  # upside down: needs a regrasp
-        "clutter": [
-            {"box": [0.03, 0.03, 0.06], "pose": [0.3, 0.35, 0.06, 1, 0, 0, 0]},
-            {"box": [0.02, 0.02, 0.04], "pose": [0.62, 0.1, 0.04, 1, 0, 0, 0]},
-        ],
-    }
-    (tmp / "p.json").write_text(json.dumps(data))
-    return load_problem(tmp / "p.json")
+    clutter = [
+        box_clutter([0.03, 0.03, 0.06], [0.3, 0.35, 0.06, 1, 0, 0, 0]),
+        box_clutter([0.02, 0.02, 0.04], [0.62, 0.1, 0.04, 1, 0, 0, 0]),
+    ]
+    start = [0.5, 0.1, h, *_yaw(0.2)]
+    goal = [0.5, -0.15, h, 0.0, 1.0, 0.0, 0.0]  # upside down: needs a regrasp
+    return load_problem(box_problem_file(tmp, BOX, start, goal, clutter, scale=1.0))
 
 
 def test_hand_masks_equal_the_per_pose_filter(problem):

@@ -6,12 +6,12 @@ planned from and warned about."""
 
 from __future__ import annotations
 
-import json
 import math
 from pathlib import Path
 
 import numpy as np
 import pytest
+from problem_files import box_problem_file
 
 EXT = (0.06, 0.04, 0.03)  # the box [m]
 
@@ -28,20 +28,9 @@ def _flat(x: float, y: float) -> list[float]:
 
 
 def _problem(folder: Path, start, goal):
-    import trimesh
-
     from mjx_reorient.world.problem import load_problem
 
-    trimesh.creation.box(extents=EXT).export(folder / "box.stl")
-    data = {
-        "format": "mjx_reorient.problem/1",
-        "object": {"mesh": "box.stl"},
-        "start_pose": start,
-        "goal_pose": goal,
-    }
-    path = folder / "p.json"
-    path.write_text(json.dumps(data))
-    return load_problem(path)
+    return load_problem(box_problem_file(folder, EXT, start, goal))
 
 
 def test_settle_face_stays_edge_topples(tmp_path, monkeypatch):

@@ -3,11 +3,9 @@ unreachable goal. Plans must pass the kinematic check and physics execution."""
 
 from __future__ import annotations
 
-import json
-
 import numpy as np
 import pytest
-import trimesh
+from problem_files import box_clutter, box_problem_file
 
 from mjx_reorient.motion.check import check_plan
 from mjx_reorient.motion.execution import ExecConfig, execute_plan
@@ -19,20 +17,9 @@ from mjx_reorient.world.problem import load_problem
 BOX = (0.08, 0.04, 0.03)  # extents [m] of the test box: graspable across y from above
 
 
-def _problem(tmp_path, start, goal, name="p.json", clutter=()):
-    mesh = tmp_path / "box.stl"
-    if not mesh.exists():
-        trimesh.creation.box(extents=BOX).export(mesh)
-    data = {
-        "format": "mjx_reorient.problem/1",
-        "object": {"mesh": "box.stl", "scale": 1.0},
-        "start_pose": start,
-        "goal_pose": goal,
-        "clutter": [{"box": [0.03, 0.03, 0.06], "pose": [0.3, 0.35, 0.06, 1, 0, 0, 0]}]
-        + list(clutter),
-    }
-    path = tmp_path / name
-    path.write_text(json.dumps(data))
+def _problem(tmp_path, start, goal, clutter=()):
+    tower = box_clutter([0.03, 0.03, 0.06], [0.3, 0.35, 0.06, 1, 0, 0, 0])
+    path = box_problem_file(tmp_path, BOX, start, goal, [tower, *clutter], scale=1.0)
     return load_problem(path)
 
 

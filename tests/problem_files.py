@@ -1,0 +1,53 @@
+"""Problem files of the tests: a box-shaped user mesh (an STL written beside the JSON), its start
+and goal poses and box clutter, the way a user writes one (``mjx_reorient.problem/1``)."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+FORMAT = "mjx_reorient.problem/1"
+
+FLAT = (1.0, 0.0, 0.0, 0.0)
+"""The identity quaternion (w first): a box lying as it was exported."""
+
+
+def box_clutter(half, pose) -> dict:
+    """A clutter box of half sizes ``half`` [m] at ``pose`` (7,), as the problem file holds it."""
+    return {"box": [float(h) for h in half], "pose": [float(v) for v in pose]}
+
+
+def box_problem_file(
+    folder: Path,
+    extents,
+    start,
+    goal,
+    clutter=(),
+    name: str = "p",
+    mesh: str = "box",
+    scale: float | None = None,
+) -> Path:
+    """Write ``folder/<mesh>.stl`` (a box of ``extents`` [m], centred on its frame) unless it is
+    there, and ``folder/<name>.json``: the mesh, ``start`` and ``goal`` poses (7,) and ``clutter``
+    (dicts of :func:`box_clutter`; the key is left out when there is none). ``scale`` is written
+    when given. Returns the JSON file's path."""
+    import trimesh
+
+    folder = Path(folder)
+    stl = folder / f"{mesh}.stl"
+    if not stl.exists():
+        trimesh.creation.box(extents=tuple(extents)).export(stl)
+    obj: dict = {"mesh": stl.name}
+    if scale is not None:
+        obj["scale"] = float(scale)
+    data: dict = {
+        "format": FORMAT,
+        "object": obj,
+        "start_pose": [float(v) for v in start],
+        "goal_pose": [float(v) for v in goal],
+    }
+    if clutter:
+        data["clutter"] = list(clutter)
+    path = folder / f"{name}.json"
+    path.write_text(json.dumps(data))
+    return path
