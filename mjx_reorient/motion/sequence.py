@@ -38,6 +38,7 @@ from mjx_reorient.motion.costs import (
     resample_path,
     segment_cost,
 )
+from mjx_reorient.motion.held_clearance import clear_lift, given_pose
 from mjx_reorient.motion.ik import IKConfig, solve_ik, tcp_pose
 from mjx_reorient.motion.plan import Step
 from mjx_reorient.motion.planning import PlannerConfig, plan_path
@@ -77,6 +78,11 @@ class SequenceConfig:
     BENCHMARKS.md "a reachability prior") / ``"learned"`` (:mod:`~.reach_prior`; not the
     default: it lost to the geometric test in the solver) grasps predicted reachable first.
     Every grasp selected still has collision-free IK."""
+    held_clearance: float = 0.003
+    """Clearance in [m] the held object keeps from the clutter on the straight lift and
+    set-down, once it has risen enough (:mod:`~.held_clearance`: the arm runs a few mm off the
+    planned line in physics); pieces tilted away from the nearest item are tried, an
+    intermediate placement that cannot keep it is refused. 0: off (exact check only)."""
     reach_fallback: int = 1
     """With a ``reach_prior``: the grasps predicted unreachable are tried (after the others)
     only while fewer than this many are selected (a selection then stops with fewer than
@@ -91,6 +97,10 @@ class SequenceConfig:
         if int(self.reach_fallback) < 0:
             raise InvalidConfig(
                 f"SequenceConfig.reach_fallback must be >= 0, got {self.reach_fallback!r}"
+            )
+        if not (np.isfinite(self.held_clearance) and self.held_clearance >= 0):
+            raise InvalidConfig(
+                f"SequenceConfig.held_clearance must be a number >= 0, got {self.held_clearance!r}"
             )
         for name in (
             "approach_distance",
@@ -188,6 +198,7 @@ class Sequencer:
         self._ik_cache: dict = {}
         self._straight_cache: dict = {}
         self._near: dict = {}
+        self._clear_cache: dict = {}
         self._state: tuple = ()
         self.n_segments_planned = 0
         self.n_transits = 0
@@ -361,9 +372,8 @@ class Sequencer:
         cfg = self.config
         t_tcp_obj = invert(t_grasp) @ pose_to_matrix(object_pose)
         t_place = pose_to_matrix(target_pose) @ invert(t_tcp_obj)
-        lift_w = (0.0, 0.0, cfg.lift_height)
         self._held(t_tcp_obj, width, allow_table=True)
-        lift = self._straight(q_grasp, _translate(t_grasp, world=lift_w))
+        lift = clear_lift(self, q_grasp, t_grasp, given_pose(self.problem, object_pose))
         if lift is None:
             return None, None, None, "straight lift is blocked"
         ik = self._ik(t_place, lift[-1])
@@ -374,7 +384,7 @@ class Sequencer:
             ik = self._ik(t_place, lift[-1], exact=True)
         if not ik.success:
             return lift, None, None, "no collision-free IK solution for the placement"
-        down_rev = self._straight(ik.q, _translate(t_place, world=lift_w))
+        down_rev = clear_lift(self, ik.q, t_place, given_pose(self.problem, target_pose))
         if down_rev is None:
             return lift, None, None, "straight set-down is blocked"
         back = None
