@@ -72,7 +72,7 @@ def test_bad_problem_one_line(tmp_path):
 
 def _box_problem_file(tmp_path):
     sys.path.insert(0, str(Path(__file__).parent))
-    from test_plan import box_problem
+    from plan_builders import box_problem
 
     from mjx_reorient.world.problem import save_problem
 
@@ -117,7 +117,7 @@ def test_solve_exit_codes(tmp_path, capsys):
 def saved_plan(tmp_path_factory):
     """A valid pick-and-place plan of the box (the test-only IK builder), saved with its files."""
     sys.path.insert(0, str(Path(__file__).parent))
-    from test_plan import box_problem, make_plan, pick_place_parts, pick_place_steps
+    from plan_builders import box_problem, make_plan, pick_place_parts, pick_place_steps
 
     from mjx_reorient.motion.plan import save_plan
 

@@ -1,6 +1,6 @@
 """Physics execution of plans: a real friction grasp carries the box to its goal; bad plans fail.
 
-The plans come from the test-only IK builder in ``tests/test_plan.py``.
+The plans come from the test-only IK builder in ``tests/plan_builders.py``.
 """
 
 from __future__ import annotations
@@ -10,7 +10,7 @@ import os
 
 import numpy as np
 import pytest
-from test_plan import (
+from plan_builders import (
     box_problem,
     early_release_steps,
     into_table_steps,

@@ -14,7 +14,7 @@ import dataclasses
 import mujoco
 import numpy as np
 import pytest
-from test_plan import box_problem, make_plan, pick_place_parts, pick_place_steps
+from plan_builders import box_problem, make_plan, pick_place_parts, pick_place_steps
 
 from mjx_reorient.errors import InvalidConfig
 from mjx_reorient.motion import execution

@@ -13,8 +13,8 @@ import dataclasses
 
 import numpy as np
 import pytest
+from plan_builders import box_problem, make_plan, pick_place_parts, pick_place_steps
 from test_execution_grip import _run
-from test_plan import box_problem, make_plan, pick_place_parts, pick_place_steps
 
 from mjx_reorient.errors import InvalidConfig
 from mjx_reorient.motion.execution import ExecConfig

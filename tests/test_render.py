@@ -1,6 +1,6 @@
 """Seeing plans: ``render`` (MP4 + key-frame strip, replay and physics) and ``plot`` (anytime curve).
 
-The plans are the test-only IK pick-and-place of ``tests/test_plan.py`` (one grasp, one release),
+The plans are the test-only IK pick-and-place of ``tests/plan_builders.py`` (one grasp, one release),
 saved with :func:`save_plan` and rendered through the CLI in a subprocess, which sets up OSMesa
 before MuJoCo is imported.
 """
@@ -14,7 +14,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from test_plan import box_problem, make_plan, pick_place_parts, pick_place_steps
+from plan_builders import box_problem, make_plan, pick_place_parts, pick_place_steps
 
 from mjx_reorient.cli.main import main
 from mjx_reorient.errors import InvalidConfig, InvalidPlan

@@ -1,7 +1,7 @@
 """Timed trajectories (motion/trajectory.py): limits at every sample, exact ends, continuity, the
 path kept, untimeable plans refused; physics follows them; the CLI writes NPZ and CSV.
 
-Plans come from the test-only IK builder in ``tests/test_plan.py`` and from random waypoints.
+Plans come from the test-only IK builder in ``tests/plan_builders.py`` and from random waypoints.
 """
 
 from __future__ import annotations
@@ -16,7 +16,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 sys.path.insert(0, str(Path(__file__).parent))
-from test_plan import box_problem, make_plan, pick_place_parts, pick_place_steps  # noqa: E402
+from plan_builders import box_problem, make_plan, pick_place_parts, pick_place_steps  # noqa: E402
 
 from mjx_reorient.errors import InvalidConfig, InvalidPlan  # noqa: E402
 from mjx_reorient.motion.costs import resample_path  # noqa: E402

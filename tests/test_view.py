@@ -16,7 +16,7 @@ import time
 
 import numpy as np
 import pytest
-from test_plan import box_problem, make_plan, pick_place_parts, pick_place_steps
+from plan_builders import box_problem, make_plan, pick_place_parts, pick_place_steps
 
 from mjx_reorient.errors import InvalidPlan
 from mjx_reorient.motion.plan import Plan, save_plan
