@@ -37,6 +37,7 @@ __all__ = [
     "cache_dir",
     "concavity",
     "decompose",
+    "farthest_points",
     "inscribed_hull",
 ]
 
@@ -108,8 +109,9 @@ class DecompositionConfig:
                 raise InvalidConfig(f"{name}: must be >= 1, got {getattr(self, name)}")
 
 
-def _farthest_points(points: np.ndarray, k: int) -> np.ndarray:
-    """Indices of ``k`` points by farthest-point sampling from the point farthest from the mean."""
+def farthest_points(points: np.ndarray, k: int) -> np.ndarray:
+    """Indices of ``k`` points by farthest-point sampling from the point farthest from the mean
+    (deterministic: the same points give the same indices)."""
     first = int(np.argmax(np.linalg.norm(points - points.mean(axis=0), axis=1)))
     chosen = [first]
     dist = np.linalg.norm(points - points[first], axis=1)
@@ -171,7 +173,7 @@ def inscribed_hull(points: np.ndarray, max_vertices: int) -> np.ndarray | None:
     k = min(max_vertices, len(verts))
     while k >= 4:
         try:
-            sub = ConvexHull(verts[_farthest_points(verts, k)])
+            sub = ConvexHull(verts[farthest_points(verts, k)])
         except QhullError:
             return None
         if len(sub.vertices) <= max_vertices:

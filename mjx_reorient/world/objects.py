@@ -22,7 +22,12 @@ from scipy.spatial import ConvexHull, QhullError
 from mjx_reorient.errors import InvalidMesh
 from mjx_reorient.geometry import check_pose, matrix_to_quat
 from mjx_reorient.world.decomposition import DEFAULT as DEFAULT_DECOMPOSITION
-from mjx_reorient.world.decomposition import DecompositionConfig, decompose, inscribed_hull
+from mjx_reorient.world.decomposition import (
+    DecompositionConfig,
+    decompose,
+    farthest_points,
+    inscribed_hull,
+)
 
 __all__ = [
     "MAX_HULL_VERTICES",
@@ -102,19 +107,6 @@ def convex_piece(points: np.ndarray) -> trimesh.Trimesh:
     return trimesh.Trimesh(vertices=hull.vertices, faces=hull.faces, process=True)
 
 
-def _farthest_points(points: np.ndarray, k: int) -> np.ndarray:
-    """Indices of ``k`` points chosen by farthest-point sampling (deterministic start)."""
-    centre = points.mean(axis=0)
-    first = int(np.argmax(np.linalg.norm(points - centre, axis=1)))
-    chosen = [first]
-    dist = np.linalg.norm(points - points[first], axis=1)
-    for _ in range(k - 1):
-        nxt = int(np.argmax(dist))
-        chosen.append(nxt)
-        dist = np.minimum(dist, np.linalg.norm(points - points[nxt], axis=1))
-    return np.asarray(chosen)
-
-
 def reduce_hull(points: np.ndarray, max_vertices: int = MAX_HULL_VERTICES) -> trimesh.Trimesh:
     """A convex piece with at most ``max_vertices`` vertices that covers ``points``.
 
@@ -131,7 +123,7 @@ def reduce_hull(points: np.ndarray, max_vertices: int = MAX_HULL_VERTICES) -> tr
     verts = np.asarray(hull.vertices)
     k = max_vertices
     while True:
-        piece = convex_piece(verts[_farthest_points(verts, k)])
+        piece = convex_piece(verts[farthest_points(verts, k)])
         if len(piece.vertices) <= max_vertices:
             break
         k -= 4
