@@ -71,19 +71,11 @@ class PCEConfig:
     """Log train/validation loss every this many epochs."""
 
     def __post_init__(self):
-        if not self.hidden or any(int(h) < 1 for h in self.hidden):
-            raise InvalidConfig(f"PCEConfig.hidden must be positive widths, got {self.hidden!r}")
-        if self.activation not in ("relu", "tanh", "gelu", "silu"):
-            raise InvalidConfig(
-                f"PCEConfig.activation: {self.activation!r} not known; valid: relu, tanh, gelu, silu"
-            )
+        _widths(self, "hidden")
+        _one_of(self, "activation", ("relu", "tanh", "gelu", "silu"))
         _positive(self, "lr", "epochs", "batch", "ckpt_every", "log_every")
-        if self.loss not in ("mse", "l1", "huber"):
-            raise InvalidConfig(f"PCEConfig.loss: {self.loss!r} not known; valid: mse, l1, huber")
-        if self.encoding not in ("auto", "euler", "rot6d"):
-            raise InvalidConfig(
-                f"PCEConfig.encoding: {self.encoding!r} not known; valid: auto, euler, rot6d"
-            )
+        _one_of(self, "loss", ("mse", "l1", "huber"))
+        _one_of(self, "encoding", ("auto", "euler", "rot6d"))
         if not 0.0 <= self.val_fraction < 1.0:
             raise InvalidConfig(
                 f"PCEConfig.val_fraction must be in [0, 1), got {self.val_fraction}"
@@ -180,11 +172,7 @@ class DQNConfig:
 
     def __post_init__(self):
         _positive(self, "episodes", "replay_size", "batch", "target_update", "m", "n")
-        for name in ("eps_start", "eps_end", "gamma"):
-            if not 0.0 <= getattr(self, name) <= 1.0:
-                raise InvalidConfig(
-                    f"DQNConfig.{name} must be in [0, 1], got {getattr(self, name)}"
-                )
+        _unit(self, "eps_start", "eps_end", "gamma")
 
 
 @dataclass(frozen=True)
@@ -242,10 +230,7 @@ class RefineConfig:
 
     def __post_init__(self):
         _positive(self, "planner_budget_s", "ckpt_every", "log_every")
-        if not 0.0 <= self.real_fraction <= 1.0:
-            raise InvalidConfig(
-                f"RefineConfig.real_fraction must be in [0, 1], got {self.real_fraction!r}"
-            )
+        _unit(self, "real_fraction")
         if self.heldout_problems < 0:
             raise InvalidConfig(
                 f"RefineConfig.heldout_problems must be >= 0, got {self.heldout_problems!r}"
@@ -281,11 +266,8 @@ class ScenePCEConfig:
     """The cost of a failed segment (``costs.FAIL_COST``)."""
 
     def __post_init__(self):
-        if not self.hidden or any(int(h) < 1 for h in self.hidden):
-            raise InvalidConfig(f"ScenePCEConfig.hidden must be positive widths, got {self.hidden}")
-        for k in ("lr", "epochs", "batch"):
-            if not getattr(self, k) > 0:
-                raise InvalidConfig(f"ScenePCEConfig.{k} must be > 0")
+        _widths(self, "hidden")
+        _positive(self, "lr", "epochs", "batch")
         if not 0.0 < self.val_fraction < 1.0:
             raise InvalidConfig("ScenePCEConfig.val_fraction must be in (0, 1)")
 
@@ -340,10 +322,7 @@ class TrainConfig:
             raise InvalidConfig(f"TrainConfig.stages must be drawn from 1, 2, 3, got {self.stages}")
         if self.seed < 0:
             raise InvalidConfig(f"TrainConfig.seed must be >= 0, got {self.seed}")
-        if self.pce_kind not in ("auto", "scene", "paper"):
-            raise InvalidConfig(
-                f"TrainConfig.pce_kind must be 'auto', 'scene' or 'paper', got {self.pce_kind!r}"
-            )
+        _one_of(self, "pce_kind", ("auto", "scene", "paper"))
 
     def to_dict(self) -> dict:
         """JSON-able nested dict (tuples become lists)."""
@@ -360,6 +339,29 @@ def _positive(obj, *names: str) -> None:
         v = getattr(obj, name)
         if not v > 0:
             raise InvalidConfig(f"{type(obj).__name__}.{name} must be > 0, got {v!r}")
+
+
+def _unit(obj, *names: str) -> None:
+    """Each field in [0, 1] (an epsilon, a discount, a share)."""
+    for name in names:
+        v = getattr(obj, name)
+        if not 0.0 <= v <= 1.0:
+            raise InvalidConfig(f"{type(obj).__name__}.{name} must be in [0, 1], got {v!r}")
+
+
+def _one_of(obj, name: str, valid: tuple[str, ...]) -> None:
+    v = getattr(obj, name)
+    if v not in valid:
+        raise InvalidConfig(
+            f"{type(obj).__name__}.{name}: {v!r} not known; valid: {', '.join(valid)}"
+        )
+
+
+def _widths(obj, name: str) -> None:
+    """A non-empty tuple of layer widths >= 1."""
+    v = getattr(obj, name)
+    if not v or any(int(h) < 1 for h in v):
+        raise InvalidConfig(f"{type(obj).__name__}.{name} must be positive widths, got {v!r}")
 
 
 def _from_dict(cls, d: dict):
