@@ -195,35 +195,34 @@ def test_error_missing_file(tmp_path):
         load_mesh_object(tmp_path / "nope.obj")
 
 
-def test_error_empty_file(tmp_path):
-    path = tmp_path / "empty.obj"
-    path.write_text("")
-    with pytest.raises(InvalidMesh, match="empty.obj"):
-        load_mesh_object(path)
+BAD_FILES = {
+    "empty": ("empty.obj", "", "empty.obj"),
+    "garbage_stl": ("garbage.stl", b"this is not a mesh \x00\x01\x02 at all" * 10, "garbage.stl"),
+    "garbage_ply": ("garbage.ply", "hello world\n", "garbage.ply"),
+    "nan_vertices": (
+        "nan.obj",
+        "v 0 0 0\nv 1 0 0\nv 0 1 0\nv nan 0 1\nf 1 2 3\nf 1 2 4\nf 1 3 4\nf 2 3 4\n",
+        "NaN",
+    ),
+    "coplanar": (
+        "flat.obj",
+        "v 0 0 0\nv 1 0 0\nv 0 1 0\nv 1 1 0\nf 1 2 3\nf 2 4 3\n",
+        "zero volume",
+    ),
+    "unsupported_format": ("thing.xyz", "1 2 3\n", "unsupported mesh format 'xyz'; valid: obj"),
+}
+"""A bad mesh file -> (file name, its content, what the one-line InvalidMesh must say)."""
 
 
-def test_error_garbage(tmp_path):
-    path = tmp_path / "garbage.stl"
-    path.write_bytes(b"this is not a mesh \x00\x01\x02 at all" * 10)
-    with pytest.raises(InvalidMesh, match="garbage.stl"):
-        load_mesh_object(path)
-    path = tmp_path / "garbage.ply"
-    path.write_text("hello world\n")
-    with pytest.raises(InvalidMesh, match="garbage.ply"):
-        load_mesh_object(path)
-
-
-def test_error_nan_vertices(tmp_path):
-    path = tmp_path / "nan.obj"
-    path.write_text("v 0 0 0\nv 1 0 0\nv 0 1 0\nv nan 0 1\nf 1 2 3\nf 1 2 4\nf 1 3 4\nf 2 3 4\n")
-    with pytest.raises(InvalidMesh, match="NaN"):
-        load_mesh_object(path)
-
-
-def test_error_coplanar(tmp_path):
-    path = tmp_path / "flat.obj"
-    path.write_text("v 0 0 0\nv 1 0 0\nv 0 1 0\nv 1 1 0\nf 1 2 3\nf 2 4 3\n")
-    with pytest.raises(InvalidMesh, match="zero volume"):
+@pytest.mark.parametrize("case", BAD_FILES)
+def test_error_bad_file(tmp_path, case):
+    name, content, match = BAD_FILES[case]
+    path = tmp_path / name
+    if isinstance(content, bytes):
+        path.write_bytes(content)
+    else:
+        path.write_text(content)
+    with pytest.raises(InvalidMesh, match=match):
         load_mesh_object(path)
 
 
@@ -240,13 +239,6 @@ def test_error_directory(tmp_path):
     d.mkdir()
     with pytest.raises(InvalidMesh, match="is a directory"):
         load_mesh_object(d)
-
-
-def test_error_unsupported_format(tmp_path):
-    path = tmp_path / "thing.xyz"
-    path.write_text("1 2 3\n")
-    with pytest.raises(InvalidMesh, match="unsupported mesh format 'xyz'; valid: obj"):
-        load_mesh_object(path)
 
 
 @pytest.mark.parametrize("ext", ["obj", "stl", "ply", "off", "glb"])
