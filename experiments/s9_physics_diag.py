@@ -13,7 +13,8 @@ slip in the hand at that moment and its largest slip before it [mm], and the pla
 of the held object to the clutter (along the whole held move, along its lift and set-down
 parts: the first and last ``lift_height`` of rise above the pick and place heights) and to the
 table during the carry part [mm]. Successful plans give one short line each (``--all``).
-``--survey``: no physics, the smallest planned clearances over every holding move of each plan.
+``--survey``: no physics, the smallest planned clearances over every holding move of each plan;
+``--deviation``: how far the simulated tcp runs off its planned path in the holding moves.
 """
 
 from __future__ import annotations
@@ -101,6 +102,65 @@ def survey(pf: Path) -> dict | None:
             (m["carry_min_rise_mm"] for m in moves if m["carry_min_rise_mm"] is not None),
             default=None,
         ),
+    }
+
+
+def deviation(pf: Path) -> dict | None:
+    """How far the tcp runs off its planned path in physics during the holding moves [mm]:
+    the largest distance from the simulated tcp to the planned tcp polyline (joint path
+    densified to 2 mrad), in the lift and set-down parts (tcp within 8 cm of rise of the
+    move's ends) and in the carry part."""
+    from mjx_reorient.motion import execution
+    from mjx_reorient.motion.check import check_plan
+    from mjx_reorient.motion.ik import tcp_pose
+    from mjx_reorient.motion.plan import load_plan
+    from mjx_reorient.world.scene import Scene
+
+    plan, problem = load_plan(pf)
+    if plan.status != "solved" or not check_plan(plan, problem).ok:
+        return None
+    cur = {"i": -1}
+    rec: dict[int, list] = {}
+    orig_step, orig_do = execution._Runner.step, execution._do_step
+
+    def step(self):
+        orig_step(self)
+        if plan.steps[cur["i"]].kind == "move" and plan.steps[cur["i"]].holding:
+            rec.setdefault(cur["i"], []).append(self.data.site_xpos[self.tcp].copy())
+
+    def do_step(run, i, *a):
+        cur["i"] = i
+        return orig_do(run, i, *a)
+
+    execution._Runner.step, execution._do_step = step, do_step
+    try:
+        res = execution.execute_plan(plan, problem)
+    finally:
+        execution._Runner.step, execution._do_step = orig_step, orig_do
+    scene = Scene(problem)
+    ends, carry = 0.0, 0.0
+    for i, xs in rec.items():
+        q = plan.steps[i].q
+        qs = [q[0]]
+        for a, b in zip(q[:-1], q[1:], strict=True):
+            n = max(1, int(np.ceil(np.abs(b - a).max() / 0.002)))
+            qs += [a + (b - a) * (k / n) for k in range(1, n + 1)]
+        planned = np.array([tcp_pose(scene, x)[:3, 3] for x in qs])
+        z0, z1 = planned[0, 2], planned[-1, 2]
+        for x in xs:
+            dev = float(np.linalg.norm(planned - x, axis=1).min())
+            end = (x[2] - z0 < LIFT - 0.005 and np.linalg.norm(x[:2] - planned[0, :2]) < 0.05) or (
+                x[2] - z1 < LIFT - 0.005 and np.linalg.norm(x[:2] - planned[-1, :2]) < 0.05
+            )
+            if end:
+                ends = max(ends, dev)
+            else:
+                carry = max(carry, dev)
+    return {
+        "plan": pf.name.split(".")[0],
+        "success": res.success,
+        "lift_setdown_dev_mm": round(1000 * ends, 2),
+        "carry_dev_mm": round(1000 * carry, 2),
     }
 
 
@@ -211,6 +271,7 @@ def main(argv=None) -> int:
     ap.add_argument("--only", nargs="+")
     ap.add_argument("--all", action="store_true", help="also a line per succeeding plan")
     ap.add_argument("--survey", action="store_true", help="planned clearances only, no physics")
+    ap.add_argument("--deviation", action="store_true", help="tcp off its planned path [mm]")
     ap.add_argument("--out", type=Path)
     args = ap.parse_args(argv)
     files = sorted(args.plans.glob("*.plan.json"))
@@ -221,7 +282,12 @@ def main(argv=None) -> int:
         return 2
     rows = []
     for pf in files:
-        row = survey(pf) if args.survey else diagnose(pf, args.all)
+        if args.survey:
+            row = survey(pf)
+        elif args.deviation:
+            row = deviation(pf)
+        else:
+            row = diagnose(pf, args.all)
         if row is not None:
             rows.append(row)
             print(json.dumps(row), flush=True)

@@ -22,13 +22,18 @@ def _beside_tall_box(folder: Path, gap: float = 0.001) -> Path:
     return box_problem_file(folder, EXT, [*start, *FLAT], goal, [box], "beside_box", "slab")
 
 
-def _solve(path, budget=20.0):
+def _solve(path, budget=20.0, held_clearance=None):
+    from dataclasses import replace
+
     from mjx_reorient.search.dispatch import solve
     from mjx_reorient.search.solvers import SolverConfig
     from mjx_reorient.world.problem import load_problem
 
     problem = load_problem(path)
-    return problem, solve(problem, "anytime", SolverConfig(budget=budget), model="none")
+    cfg = SolverConfig(budget=budget)
+    if held_clearance is not None:
+        cfg = replace(cfg, sequence=replace(cfg.sequence, held_clearance=held_clearance))
+    return problem, solve(problem, "anytime", cfg, model="none")
 
 
 def test_lift_beside_a_tall_box_is_extended(tmp_path, monkeypatch):
@@ -37,7 +42,9 @@ def test_lift_beside_a_tall_box_is_extended(tmp_path, monkeypatch):
 
     monkeypatch.setenv("MJX_REORIENT_CACHE", str(tmp_path / "cache"))
     path = _beside_tall_box(tmp_path)
-    problem, plan = _solve(path)
+    # the vertical lift alone (session 9's held clearance, on by default, lifts away from the
+    # box instead: tests/test_held_clearance.py)
+    problem, plan = _solve(path, held_clearance=0.0)
     assert plan.status == "solved", plan.reason
     report = check_plan(plan, problem)
     assert report.ok, report.errors[:3]
@@ -51,7 +58,7 @@ def test_lift_beside_a_tall_box_is_extended(tmp_path, monkeypatch):
     assert max(z) - z[0] > 0.08
     # without the extension every held transit starts in the padding of the box: no plan
     monkeypatch.setattr(sequence, "clear_transit_ends", lambda seq, q, t, lift, tp, dn: (lift, dn))
-    _, before = _solve(path, budget=8.0)
+    _, before = _solve(path, budget=8.0, held_clearance=0.0)
     assert before.status == "no_solution"
     assert "transit while holding failed" in before.reason
 

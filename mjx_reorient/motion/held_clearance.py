@@ -33,6 +33,9 @@ AWAY_SLOPES = (0.5, 1.0)
 RULE_SLOPE = 0.5
 """``slope`` of the rule: how fast the distance must grow with the rise towards ``clearance``."""
 _TOL = 1e-5
+BOX_SLACK = 0.005
+"""[m] added to the bounding-box pre-test (IK waypoints and joint interpolation stray from the
+straight line by well under this)."""
 
 
 def held_clutter_profile(checker, qs: np.ndarray, clearance: float):
@@ -61,18 +64,16 @@ def held_clutter_profile(checker, qs: np.ndarray, clearance: float):
             mujoco.mj_collision(m, d)
             z[k] = d.site_xpos[site][2]
             best = None
-            for i in range(d.ncon):
-                c = d.contact[i]
-                g1, g2 = int(c.geom[0]), int(c.geom[1])
-                if held[g1] and is_clutter[g2]:
-                    sign = -1.0  # the normal points from geom1 (held) to geom2 (clutter)
-                elif held[g2] and is_clutter[g1]:
-                    sign = 1.0
-                else:
-                    continue
-                if c.dist < dist[k]:
-                    dist[k] = float(c.dist)
-                    best = sign * np.asarray(c.frame[:3])
+            if d.ncon:
+                g = d.contact.geom[: d.ncon]
+                a = held[g[:, 0]] & is_clutter[g[:, 1]]  # normal: held -> clutter
+                b = held[g[:, 1]] & is_clutter[g[:, 0]]
+                hit = np.flatnonzero(a | b)
+                if len(hit):
+                    j = hit[np.argmin(d.contact.dist[hit])]
+                    if d.contact.dist[j] < dist[k]:
+                        dist[k] = float(d.contact.dist[j])
+                        best = (-1.0 if a[j] else 1.0) * d.contact.frame[j, :3]
             if k == 0 and best is not None:
                 h = np.array([best[0], best[1], 0.0])
                 n = float(np.linalg.norm(h))
@@ -83,10 +84,43 @@ def held_clutter_profile(checker, qs: np.ndarray, clearance: float):
     return dist, z, away
 
 
+def _world_boxes(m, d, geoms) -> tuple[np.ndarray, np.ndarray]:
+    """Axis-aligned world boxes (centre (G, 3), half extent (G, 3)) of ``geoms`` at ``d``'s
+    kinematics, from the model's per-geom boxes (``geom_aabb``)."""
+    c, h = m.geom_aabb[geoms, :3], m.geom_aabb[geoms, 3:]
+    r = d.geom_xmat[geoms].reshape(-1, 3, 3)
+    centre = d.geom_xpos[geoms] + np.einsum("gij,gj->gi", r, c)
+    return centre, np.einsum("gij,gj->gi", np.abs(r), h)
+
+
+def _far(checker, q_a: np.ndarray, q_b: np.ndarray, clearance: float) -> bool:
+    """Whether no clutter geom's world box comes within ``clearance`` + :data:`BOX_SLACK` of the
+    box around the held object's boxes at ``q_a`` and ``q_b`` (the ends of a straight move at
+    constant orientation, whose sweep that box contains); then every distance exceeds
+    ``clearance``."""
+    m, d = checker.model, checker.data
+    clutter = np.flatnonzero(np.asarray(checker.roles) == CLUTTER)
+    if len(clutter) == 0:
+        return True
+    lo, hi = np.full(3, np.inf), np.full(3, -np.inf)
+    for q in (q_a, q_b):
+        d.qpos[checker.arm_qpos] = q
+        mujoco.mj_kinematics(m, d)
+        c, h = _world_boxes(m, d, checker.held_geoms)
+        lo, hi = np.minimum(lo, (c - h).min(axis=0)), np.maximum(hi, (c + h).max(axis=0))
+    c, h = _world_boxes(m, d, clutter)
+    gap = np.maximum(lo - (c + h), (c - h) - hi).max(axis=1)  # > 0: separated along an axis
+    return bool(np.all(gap > clearance + BOX_SLACK))
+
+
 def lift_is_clear(checker, path: np.ndarray, clearance: float) -> bool:
     """Whether the straight held piece ``path`` (N, 7), first configuration at rest, keeps the
-    rule of the module docstring (densified as the exact check does)."""
-    qs = checker.densify(np.asarray(path, dtype=float))
+    rule of the module docstring (densified as the exact check does). Answered from bounding
+    boxes where no clutter item is near the whole piece."""
+    path = np.asarray(path, dtype=float)
+    if _far(checker, path[0], path[-1], clearance):
+        return True
+    qs = checker.densify(path)
     dist, z, _ = held_clutter_profile(checker, qs, clearance)
     need = np.minimum(clearance, dist[0] + RULE_SLOPE * np.maximum(z - z[0], 0.0))
     return bool(np.all(dist >= need - _TOL))
