@@ -26,6 +26,7 @@ from mjx_reorient.geometry import pose_to_matrix
 from mjx_reorient.motion.costs import FAIL_COST, plan_metric
 from mjx_reorient.motion.ik import tcp_pose
 from mjx_reorient.motion.plan import Step
+from mjx_reorient.motion.sequence import SequenceResult
 
 __all__ = ["PriorityConfig", "OutOfTime", "ChainResult", "ChainBook"]
 
@@ -114,25 +115,10 @@ class PriorityConfig:
             raise InvalidConfig(f"prune_slack must be >= 0, got {self.prune_slack}")
 
 
-@dataclass
-class ChainResult:
-    """The real planning of one chain.
-
-    Attributes:
-        success: every segment succeeded.
-        cost: the plan metric ``10 * sum(m)`` (failed or unplanned segments count 20).
-        segment_costs: the paper's ``m`` of each of the ``2 (d + 1)`` segments.
-        steps: the plan steps (empty on failure).
-        reorientation_poses: (d, 7) intermediate placements.
-        reason: the first failure ("" on success).
-    """
-
-    success: bool
-    cost: float
-    segment_costs: list[float]
-    steps: list[Step]
-    reorientation_poses: np.ndarray
-    reason: str = ""
+ChainResult = SequenceResult
+"""The real planning of one chain: the sequencer's result of a whole sequence, with ``d + 1``
+pick/place pairs of segments (``segment_costs`` has ``2 (d + 1)`` entries, failed or unplanned
+ones count 20; ``reorientation_poses`` is (d, 7); ``reason`` the first failure, "" on success)."""
 
 
 class ChainBook:
