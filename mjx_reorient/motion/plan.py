@@ -438,20 +438,12 @@ def load_plan_scene(path: str | Path):
         plan = Plan.from_dict(data)
     except InvalidPlan as e:
         raise _fail(f"{path}: {e}") from None
-    if not plan.problem_file:
-        raise _fail(f'{path}: "problem" must name the problem file (relative to the plan)')
-    problem_path = path.parent / plan.problem_file
-    if not problem_path.is_file():
-        raise _fail(f"{path}: problem file {problem_path} not found")
+    problem_path = _named_file(path, plan.problem_file, "problem", "problem file")
     try:
         problem = load_problem(problem_path)
     except ReorientError as e:
         raise _fail(f"{path}: invalid problem file: {e}") from None
-    if not plan.scene_file:
-        raise _fail(f'{path}: "scene" must name the scene MJCF file (relative to the plan)')
-    scene_path = path.parent / plan.scene_file
-    if not scene_path.is_file():
-        raise _fail(f"{path}: scene file {scene_path} not found")
+    scene_path = _named_file(path, plan.scene_file, "scene", "scene MJCF file")
     try:
         model = mujoco.MjModel.from_xml_path(str(scene_path))
     except Exception as e:  # MuJoCo's parser raises ValueError and others
@@ -463,6 +455,16 @@ def load_plan_scene(path: str | Path):
             f"{path}: scene file {scene_path} does not match problem file {problem_path}: {why}"
         )
     return plan, problem, scene
+
+
+def _named_file(path: Path, name: str, key: str, what: str) -> Path:
+    """The file a plan file names under ``key`` (relative to the plan), which must exist."""
+    if not name:
+        raise _fail(f'{path}: "{key}" must name the {what} (relative to the plan)')
+    named = path.parent / name
+    if not named.is_file():
+        raise _fail(f"{path}: {key} file {named} not found")
+    return named
 
 
 def pose_error(a: np.ndarray, b: np.ndarray) -> tuple[float, float]:
