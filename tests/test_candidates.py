@@ -28,13 +28,12 @@ def _slab_problem(folder: Path) -> Path:
 def slab(tmp_path_factory):
     from mjx_reorient.motion.grasp_table import GraspTable
     from mjx_reorient.motion.sequence import Sequencer
-    from mjx_reorient.world.placements import candidate_poses
     from mjx_reorient.world.problem import load_problem
 
     p = load_problem(_slab_problem(tmp_path_factory.mktemp("slab")))
     sq = Sequencer(p)
     table = GraspTable(sq, 0.07)
-    paper = candidate_poses(p.obj, p.start_pose, p.goal_pose, p.table.height)[:-1]
+    paper = p.candidate_poses()[:-1]
     return p, table, paper
 
 

@@ -81,12 +81,11 @@ def test_shipped_default_is_the_scene_pce_from_the_first_plan():
 def test_reprice_replaces_predictions_of_unplanned_rows(problem):
     from mjx_reorient.motion.grasp_table import GraspTable
     from mjx_reorient.motion.sequence import Sequencer
-    from mjx_reorient.world.placements import candidate_poses
 
     p = problem
     sq = Sequencer(p)
     table = GraspTable(sq, 0.07)
-    cands = candidate_poses(p.obj, p.start_pose, p.goal_pose, p.table.height, 2, 2, 0)
+    cands = p.candidate_poses(2, 2, 0)
     model = RecordingModel()
     book = ChainBook(sq, table, cands, lazy_pce.FirstPlanStandIn(model))
     book.add([((), (0,)), ((0,), (0, 1)), ((), (1,))])

@@ -30,12 +30,11 @@ def test_constant_pce_orders_by_real_costs(tmp_path):
     are 10 * m * (number of segments) before any real planning."""
     from mjx_reorient.motion.grasp_table import GraspTable
     from mjx_reorient.motion.sequence import Sequencer
-    from mjx_reorient.world.placements import candidate_poses
 
     p = sample_problem(SEED)
     sq = Sequencer(p)
     table = GraspTable(sq, 0.07)
-    cands = candidate_poses(p.obj, p.start_pose, p.goal_pose, p.table.height, 2, 2, 0)
+    cands = p.candidate_poses(2, 2, 0)
     book = ChainBook(sq, table, cands, ConstantModel(3.0))
     book.add([((), (0,)), ((0,), (0, 1))])
     est, maybe = book.estimates(15.0)

@@ -39,10 +39,9 @@ def problem():
 
 @pytest.fixture(scope="module")
 def candidates(problem):
-    from mjx_reorient.world.placements import candidate_poses
 
     p = problem
-    return candidate_poses(p.obj, p.start_pose, p.goal_pose, p.table.height, 2, 3, 0)
+    return p.candidate_poses(2, 3, 0)
 
 
 def _inputs(problem, candidates, cfg=CFG):

@@ -71,12 +71,11 @@ def test_reward_table_takes_each_candidates_cheapest_feasible_pair():
 def test_features_and_forward():
     from mjx_reorient.motion.grasp_table import GraspTable
     from mjx_reorient.motion.sequence import Sequencer
-    from mjx_reorient.world.placements import candidate_poses
     from mjx_reorient.world.problem import sample_problem
 
     p = sample_problem(8)
     gs = GraspTable(Sequencer(p), 0.07).grasps
-    c = candidate_poses(p.obj, p.start_pose, p.goal_pose, p.table.height, 5, 6, 0)
+    c = p.candidate_poses(5, 6, 0)
     f = candidate_features(p, c, gs)
     assert f.shape == (len(c), len(FEATURES)) and np.isfinite(f).all()
     assert f[-1, FEATURES.index("is_goal")] == 1 and f[:-1, FEATURES.index("is_goal")].sum() == 0

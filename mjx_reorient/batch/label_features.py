@@ -89,7 +89,6 @@ def _file_key(path: Path) -> str:
 
 def scene_geometries(labels_dir: str | Path, scene_rows) -> dict[int, tuple]:
     """``{row: (SceneGeometry, poses (P, 7))}`` of the labels' scenes ``scene_rows``."""
-    from mjx_reorient.world.placements import candidate_poses
     from mjx_reorient.world.problem import SampleConfig, sample_problem
 
     d = Path(labels_dir)
@@ -101,9 +100,7 @@ def scene_geometries(labels_dir: str | Path, scene_rows) -> dict[int, tuple]:
         seed, name = int(sc["seed"]), sc["object"]
         prob = sample_problem(seed, SampleConfig(n_clutter=int(cfg["n_clutter"])), object_name=name)
         m, n = int(cfg.get("m", 5)), int(cfg.get("n", 6))
-        cands = candidate_poses(
-            prob.obj, prob.start_pose, prob.goal_pose, prob.table.height, m, n, seed=seed
-        )
+        cands = prob.candidate_poses(m, n, seed=seed)
         poses = np.concatenate([np.asarray(prob.start_pose, float)[None], cands])
         if "n_poses" in sc and int(sc["n_poses"]) != len(poses):
             raise InvalidConfig(

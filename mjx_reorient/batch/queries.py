@@ -86,7 +86,6 @@ class SceneSet:
     ):
         from mjx_reorient.motion import grasps as grasplib
         from mjx_reorient.motion.grasp_filter import PoseFilter
-        from mjx_reorient.world.placements import candidate_poses
         from mjx_reorient.world.problem import SampleConfig, sample_problem
 
         objects = list(objects)
@@ -101,9 +100,7 @@ class SceneSet:
         for s in scene_seeds:
             name = objects[int(np.random.default_rng([int(s), 7]).integers(len(objects)))]
             prob = sample_problem(int(s), SampleConfig(n_clutter=n_clutter), object_name=name)
-            cands = candidate_poses(
-                prob.obj, prob.start_pose, prob.goal_pose, prob.table.height, m, n, seed=int(s)
-            )
+            cands = prob.candidate_poses(m, n, seed=int(s))
             poses = np.concatenate([np.asarray(prob.start_pose, float)[None], cands])
             pf = PoseFilter(prob, config=gcfg)
             gs = pf.grasps

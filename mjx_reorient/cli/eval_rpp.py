@@ -53,7 +53,6 @@ def evaluate_orders(
     from mjx_reorient.motion.grasp_table import GraspTable
     from mjx_reorient.motion.sequence import Sequencer
     from mjx_reorient.search.rpp_eval import baseline_orders, oracle_order, order_metrics
-    from mjx_reorient.world.placements import candidate_poses
 
     rng = np.random.default_rng(seed)
     orders: dict[str, list] = {}
@@ -67,9 +66,7 @@ def evaluate_orders(
         fpath = None if feat_cache is None else Path(feat_cache) / f"{ref['key']}.feat.npy"
         cands = grasps = None
         if prob is not None:
-            cands = candidate_poses(
-                prob.obj, prob.start_pose, prob.goal_pose, prob.table.height, 5, 6, 0
-            )
+            cands = prob.candidate_poses(5, 6, 0)
         if fpath is not None and fpath.is_file():
             f = np.load(fpath)
         else:

@@ -56,7 +56,6 @@ def cmd_sample_problem(args) -> int:
 
 
 def cmd_candidates(args) -> int:
-    from mjx_reorient.world.placements import candidate_poses
     from mjx_reorient.world.problem import load_problem
 
     if args.m < 1 or args.n < 1:
@@ -65,9 +64,7 @@ def cmd_candidates(args) -> int:
         raise InvalidConfig(f"--m and --n must be >= 1, got m={args.m}, n={args.n}")
     problem = load_problem(args.problem)
     print_notes(args, problem)
-    poses = candidate_poses(
-        problem.obj, problem.start_pose, problem.goal_pose, problem.table.height, m=args.m, n=args.n
-    )
+    poses = problem.candidate_poses(m=args.m, n=args.n)
     if args.json:
         print(json.dumps([[float(v) for v in p] for p in poses]))
     else:

@@ -33,7 +33,6 @@ from mjx_reorient.motion.collision import DEFAULT_PADDING
 from mjx_reorient.motion.costs import FAIL_COST
 from mjx_reorient.motion.ik import tcp_pose
 from mjx_reorient.world import library, robot
-from mjx_reorient.world.placements import candidate_poses
 from mjx_reorient.world.problem import Problem, sample_problem
 from mjx_reorient.world.scene import Scene
 
@@ -141,7 +140,7 @@ def build_entry(
     prob = pool_problem(seed, split)
     cs = seed if cand_seed is None else cand_seed
     cands, valid = _pad_candidates(
-        candidate_poses(prob.obj, prob.start_pose, prob.goal_pose, prob.table.height, m, n, cs),
+        prob.candidate_poses(m, n, cs),
         m * n + 1,
     )
     pc_ = problem_clouds(prob, cands, cloud or CloudConfig(), seed)

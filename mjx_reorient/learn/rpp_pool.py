@@ -35,7 +35,6 @@ from mjx_reorient.motion.grasp_table import GraspTable
 from mjx_reorient.motion.ik import tcp_pose
 from mjx_reorient.motion.planning import PlannerConfig
 from mjx_reorient.motion.sequence import SequenceConfig, Sequencer
-from mjx_reorient.world.placements import candidate_poses
 
 __all__ = ["POOL_VERSION", "build_table_entry", "load_entry", "reward_table", "K_MAX"]
 
@@ -61,7 +60,7 @@ def build_table_entry(
     seq_cfg = replace(seq_cfg, planner=PlannerConfig(seed=0))
     sq = Sequencer(prob, seq_cfg)
     table = GraspTable(sq, seq_cfg.max_grasp_width)
-    cands = candidate_poses(prob.obj, prob.start_pose, prob.goal_pose, prob.table.height, m, n, 0)
+    cands = prob.candidate_poses(m, n, 0)
     goal = len(cands) - 1
     if not (table.mask("start", prob.start_pose).any() and table.mask(goal, cands[goal]).any()):
         return None

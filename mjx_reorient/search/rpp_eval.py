@@ -39,7 +39,6 @@ from mjx_reorient.motion.grasp_table import GraspTable
 from mjx_reorient.motion.planning import PlannerConfig
 from mjx_reorient.motion.sequence import Sequencer
 from mjx_reorient.search.solvers import SolverConfig
-from mjx_reorient.world.placements import candidate_poses
 from mjx_reorient.world.problem import Problem
 
 __all__ = [
@@ -97,11 +96,7 @@ def reference(problem: Problem, cfg: RefConfig = RefConfig()) -> dict:
     )
     sq = Sequencer(problem, seq_cfg)
     table = GraspTable(sq, seq_cfg.max_grasp_width, sc.grasps)
-    cands = candidate_poses(
-        problem.obj,
-        problem.start_pose,
-        problem.goal_pose,
-        problem.table.height,
+    cands = problem.candidate_poses(
         cfg.m,
         cfg.n,
         cfg.seed,

@@ -21,7 +21,6 @@ from mjx_reorient.motion.plan import Plan
 from mjx_reorient.motion.planning import PlannerConfig
 from mjx_reorient.motion.sequence import SequenceConfig, Sequencer
 from mjx_reorient.search.chains import PriorityConfig
-from mjx_reorient.world.placements import candidate_poses
 from mjx_reorient.world.problem import Problem
 
 __all__ = [
@@ -156,11 +155,7 @@ def solve_es(problem: Problem, config: SolverConfig = SolverConfig()) -> Plan:
     )
     sq = Sequencer(problem, seq_cfg)
     table = GraspTable(sq, seq_cfg.max_grasp_width, config.grasps, batched=config.prefilter)
-    cands = candidate_poses(
-        problem.obj,
-        problem.start_pose,
-        problem.goal_pose,
-        problem.table.height,
+    cands = problem.candidate_poses(
         m=config.m,
         n=config.n,
         seed=config.seed,

@@ -131,6 +131,13 @@ class Problem:
     base_dir: Path = Path(".")
     notes: tuple[str, ...] = ()
 
+    def candidate_poses(self, m: int = 5, n: int = 6, seed: int | None = 0) -> np.ndarray:
+        """The paper's reorientation candidates of this problem on its table, shape (N, 7), the
+        goal last (:func:`~mjx_reorient.world.placements.candidate_poses`)."""
+        return placements.candidate_poses(
+            self.obj, self.start_pose, self.goal_pose, self.table.height, m, n, seed
+        )
+
     def to_dict(self, relative_to: Path | None = None) -> dict:
         """The JSON-ready dict of this problem, mesh paths made relative to ``relative_to``."""
         from mjx_reorient.world.robot import HOME_Q
