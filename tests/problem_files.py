@@ -12,6 +12,17 @@ FLAT = (1.0, 0.0, 0.0, 0.0)
 """The identity quaternion (w first): a box lying as it was exported."""
 
 
+BOX = (0.08, 0.04, 0.03)
+"""Extents [m] of the solver tests' box: graspable across y from above."""
+
+
+def yaw_quat(a: float) -> list[float]:
+    """The quaternion (w first) of a rotation by ``a`` [rad] about the world z axis."""
+    import math
+
+    return [math.cos(a / 2), 0.0, 0.0, math.sin(a / 2)]
+
+
 def box_clutter(half, pose) -> dict:
     """A clutter box of half sizes ``half`` [m] at ``pose`` (7,), as the problem file holds it."""
     return {"box": [float(h) for h in half], "pose": [float(v) for v in pose]}
@@ -51,3 +62,8 @@ def box_problem_file(
     path = folder / f"{name}.json"
     path.write_text(json.dumps(data))
     return path
+
+
+def tower_clutter() -> dict:
+    """The solver tests' 12 cm tower beside the work area, at (0.3, 0.35)."""
+    return box_clutter([0.03, 0.03, 0.06], [0.3, 0.35, 0.06, 1, 0, 0, 0])

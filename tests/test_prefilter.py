@@ -6,21 +6,15 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from problem_files import box_clutter, box_problem_file
+from problem_files import BOX, box_clutter, box_problem_file, tower_clutter, yaw_quat
 
 from mjx_reorient.motion.grasp_table import GraspTable
 from mjx_reorient.motion.prefilter import hand_masks
 from mjx_reorient.motion.sequence import Sequencer
 from mjx_reorient.search.solvers import SolverConfig, solve_es
-from mjx_reorient.world.placements import candidate_poses
 from mjx_reorient.world.problem import load_problem
 
-BOX = (0.08, 0.04, 0.03)
 TRANSIT = ("transit to the pre-grasp failed", "transit while holding failed")
-
-
-def _yaw(a):
-    return [float(np.cos(a / 2)), 0.0, 0.0, float(np.sin(a / 2))]
 
 
 @pytest.fixture(scope="module")
@@ -28,10 +22,10 @@ def problem(tmp_path_factory):
     tmp = tmp_path_factory.mktemp("prefilter")
     h = BOX[2] / 2
     clutter = [
-        box_clutter([0.03, 0.03, 0.06], [0.3, 0.35, 0.06, 1, 0, 0, 0]),
+        tower_clutter(),
         box_clutter([0.02, 0.02, 0.04], [0.62, 0.1, 0.04, 1, 0, 0, 0]),
     ]
-    start = [0.5, 0.1, h, *_yaw(0.2)]
+    start = [0.5, 0.1, h, *yaw_quat(0.2)]
     goal = [0.5, -0.15, h, 0.0, 1.0, 0.0, 0.0]  # upside down: needs a regrasp
     return load_problem(box_problem_file(tmp, BOX, start, goal, clutter, scale=1.0))
 
@@ -39,9 +33,7 @@ def problem(tmp_path_factory):
 def test_hand_masks_equal_the_per_pose_filter(problem):
     sq = Sequencer(problem)
     table = GraspTable(sq, 0.07)
-    cands = candidate_poses(
-        problem.obj, problem.start_pose, problem.goal_pose, problem.table.height, m=3, n=4
-    )
+    cands = problem.candidate_poses(m=3, n=4)
     poses = [problem.start_pose, *cands]
     batched = hand_masks(table.filter, poses)
     table.filter.batched = False  # the reference: PoseFilter.free from the boxes' corners
@@ -62,9 +54,7 @@ def test_screen_fails_exactly_outside_transits(problem):
     and planning reuses the screen's pieces (no straight move solved twice)."""
     sq = Sequencer(problem)
     table = GraspTable(sq, 0.07)
-    cands = candidate_poses(
-        problem.obj, problem.start_pose, problem.goal_pose, problem.table.height, m=3, n=4
-    )
+    cands = problem.candidate_poses(m=3, n=4)
     goal_k = len(cands) - 1
     table.mask("start", problem.start_pose)
     table.mask(goal_k, problem.goal_pose)

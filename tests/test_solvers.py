@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from problem_files import box_clutter, box_problem_file
+from problem_files import BOX, box_problem_file, tower_clutter, yaw_quat
 
 from mjx_reorient.motion.check import check_plan
 from mjx_reorient.motion.execution import ExecConfig, execute_plan
@@ -14,24 +14,18 @@ from mjx_reorient.motion.plan import load_plan, save_plan
 from mjx_reorient.search.solvers import SolverConfig, solve_es
 from mjx_reorient.world.problem import load_problem
 
-BOX = (0.08, 0.04, 0.03)  # extents [m] of the test box: graspable across y from above
-
 
 def _problem(tmp_path, start, goal, clutter=()):
-    tower = box_clutter([0.03, 0.03, 0.06], [0.3, 0.35, 0.06, 1, 0, 0, 0])
+    tower = tower_clutter()
     path = box_problem_file(tmp_path, BOX, start, goal, [tower, *clutter], scale=1.0)
     return load_problem(path)
-
-
-def _yaw(a):
-    return [float(np.cos(a / 2)), 0.0, 0.0, float(np.sin(a / 2))]
 
 
 @pytest.fixture(scope="module")
 def direct(tmp_path_factory):
     tmp = tmp_path_factory.mktemp("direct")
     h = BOX[2] / 2
-    prob = _problem(tmp, [0.5, 0.15, h, *_yaw(0.3)], [0.5, -0.15, h, *_yaw(-0.4)])
+    prob = _problem(tmp, [0.5, 0.15, h, *yaw_quat(0.3)], [0.5, -0.15, h, *yaw_quat(-0.4)])
     plan = solve_es(prob, SolverConfig(budget=60, max_grasps=3))
     return tmp, prob, plan
 
@@ -41,7 +35,7 @@ def flip(tmp_path_factory):
     tmp = tmp_path_factory.mktemp("flip")
     h = BOX[2] / 2
     # Goal: the same box upside down (180 deg about its long x axis).
-    prob = _problem(tmp, [0.5, 0.1, h, *_yaw(0.2)], [0.5, -0.15, h, 0.0, 1.0, 0.0, 0.0])
+    prob = _problem(tmp, [0.5, 0.1, h, *yaw_quat(0.2)], [0.5, -0.15, h, 0.0, 1.0, 0.0, 0.0])
     plan = solve_es(prob, SolverConfig(budget=120, max_grasps=3))
     return tmp, prob, plan
 
@@ -104,7 +98,7 @@ def test_walled_in_pose_is_no_grasp_at_that_pose(tmp_path, where):
 
 def test_budget_out_is_named(tmp_path):
     h = BOX[2] / 2
-    prob = _problem(tmp_path, [0.5, 0.15, h, *_yaw(0.3)], [0.5, -0.15, h, *_yaw(-0.4)])
+    prob = _problem(tmp_path, [0.5, 0.15, h, *yaw_quat(0.3)], [0.5, -0.15, h, *yaw_quat(-0.4)])
     plan = solve_es(prob, SolverConfig(budget=1e-3, max_grasps=2))
     assert plan.status == "no_solution"
     assert plan.stats["failures_by_kind"].get("budget_exhausted") == 1
