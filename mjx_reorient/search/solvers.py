@@ -225,6 +225,9 @@ def solve_es(problem: Problem, config: SolverConfig = SolverConfig()) -> Plan:
             continue
         deadline = t0 + config.budget
         g0s, why = table.top(("start", k), config.max_grasps, deadline)
+        gis = [None]  # the direct sequence has no second grasp
+        if not why and k != goal_k:
+            gis, why = table.top((k, goal_k), config.max_grasps, deadline)
         if why == "out_of_time":
             out_of_time = True
             break
@@ -232,17 +235,6 @@ def solve_es(problem: Problem, config: SolverConfig = SolverConfig()) -> Plan:
             count(why)
             cand_done[k] = True
             continue
-        if k == goal_k:
-            gis = [None]
-        else:
-            gis, why = table.top((k, goal_k), config.max_grasps, deadline)
-            if why == "out_of_time":
-                out_of_time = True
-                break
-            if why:
-                count(why)
-                cand_done[k] = True
-                continue
         for g0 in g0s:
             for gi in gis:
                 if time.perf_counter() - t0 > config.budget:
