@@ -143,15 +143,7 @@ def real_outcome(
     if not execute:
         out.success = True
         return out
-    plan = Plan(
-        status="solved",
-        start_pose=prob.start_pose,
-        goal_pose=prob.goal_pose,
-        steps=tuple(res.steps),
-        reorientation_poses=res.reorientation_poses,
-        cost=res.cost,
-        solver="rpp-refine",
-    )
+    plan = Plan.solved(prob, res, solver="rpp-refine")
     t1 = time.perf_counter()
     out.success = bool(execute_plan(plan, prob).success)
     out.exec_s = time.perf_counter() - t1

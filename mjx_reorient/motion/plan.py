@@ -255,6 +255,22 @@ class Plan:
         if not isinstance(self.stats, dict):
             raise _fail(f"stats: expected an object, got {_short(self.stats)}")
 
+    @classmethod
+    def solved(cls, problem: Problem, result, **fields) -> Plan:
+        """The solved plan of ``problem`` that a planned sequence ``result`` gives (its
+        ``steps``, ``reorientation_poses`` and ``cost``, as
+        :class:`~mjx_reorient.motion.sequence.SequenceResult` holds them); ``fields``: the rest
+        (solver, times, stats)."""
+        return cls(
+            status="solved",
+            start_pose=problem.start_pose,
+            goal_pose=problem.goal_pose,
+            steps=tuple(result.steps),
+            reorientation_poses=result.reorientation_poses,
+            cost=result.cost,
+            **fields,
+        )
+
     @property
     def moves(self) -> list[Step]:
         """The move steps, in order."""

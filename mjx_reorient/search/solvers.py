@@ -310,13 +310,9 @@ def solve_es(problem: Problem, config: SolverConfig = SolverConfig()) -> Plan:
         reason = f"{why} ({n_seq} sequences tried; {detail})"
         return _no_solution(problem, reason, elapsed, stats)
     stats["segment_costs"] = best.segment_costs
-    return Plan(
-        status="solved",
-        start_pose=problem.start_pose,
-        goal_pose=problem.goal_pose,
-        steps=tuple(best.steps),
-        reorientation_poses=best.reorientation_poses,
-        cost=best.cost,
+    return Plan.solved(
+        problem,
+        best,
         time_s=elapsed,
         first_solution_s=first,
         anytime=np.asarray(anytime),
