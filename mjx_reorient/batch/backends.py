@@ -86,6 +86,9 @@ class CheckFn(NamedTuple):
     """``"cpu"`` (MuJoCo C), ``"gpu"`` (sphere kernel) or ``"custom"``."""
     finger: float = FINGER_MAX
     """Default finger opening [m] of queries that give none."""
+    key: str | None = None
+    """What ``fn`` computes besides its arguments' shapes (its code and settings), for the
+    on-disk stage cache (:mod:`~mjx_reorient.batch.stage_cache`); None: never stored."""
 
     def __call__(self, q, active, ctx=None, rows=None, carry: bool = False):
         if ctx is None:
@@ -307,7 +310,11 @@ def kernel_check_fn(
             return run(p, q, active, ctx, rows, False)
         return run(p, q, active, ctx, rows, "mixed", ctx.carrying[rows])
 
-    return CheckFn(fn, params, "gpu", finger)
+    key = None
+    if check_config is collision_mjx.check_config:
+        key = f"sphere-kernel:chunk={chunk}:compact={compact}:stacked={stacked}:split={split is not None}"
+    # One jitted checker: every call site of a stage with the same shapes lowers to one function.
+    return CheckFn(jax.jit(fn, static_argnums=5), params, "gpu", finger, key)
 
 
 def resolve_backend(backend: str = "auto") -> str:

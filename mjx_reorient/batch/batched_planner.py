@@ -88,6 +88,11 @@ class BatchedPlanner:
         mesh: a 1-D mesh with axis ``"q"`` (:func:`mjx_reorient.batch.sharding.query_mesh`) to split
             the queries over its devices, ``batch_size`` slots on each; not with ``device``.
             The results equal those of one device.
+        reuse_shapes: give every call the largest queue, shortcut width and shortcut block of
+            the calls before (all powers of two), so that calls of a long run (the labeller's
+            chunks) stop compiling new stage signatures once the largest have been seen; the
+            extra rows are inactive. A query's result is the same either way up to float32
+            round-off where a shape changes (see the module docstring).
 
     The jitted stages are compiled once per queue size bucket (``batch_size * 2**k`` per device);
     the time is reported as ``timing['compile_s']`` of the call that compiled.
@@ -101,6 +106,7 @@ class BatchedPlanner:
         upper: np.ndarray = JOINT_UPPER,
         device=None,
         mesh=None,
+        reuse_shapes: bool = False,
     ):
         if device is not None and mesh is not None:
             raise InvalidConfig("BatchedPlanner: give a device or a mesh, not both")
@@ -127,8 +133,17 @@ class BatchedPlanner:
             raise InvalidConfig("lower/upper: expected (7,) joint limits with upper > lower")
         self._stages = PlannerStages(check_fn, config, self.lower, self.upper, mesh)
         self._sizes = rrt.slot_sizes(config.batch_size, config.compact_min)
+        self.reuse_shapes = bool(reuse_shapes)
+        self._largest = dict(nq=0, width=0, block=0)
         self.last_slot_batches: list[int] = []
         """Slot batches the last attempt's RRT phases ran with (the compaction schedule)."""
+
+    def _reuse(self, name: str, size: int) -> int:
+        """``size``, or with ``reuse_shapes`` the largest of its kind this planner used so far."""
+        if not self.reuse_shapes:
+            return size
+        self._largest[name] = max(self._largest[name], size)
+        return self._largest[name]
 
     @property
     def compile_s(self) -> float:
@@ -195,7 +210,9 @@ class BatchedPlanner:
         force = np.zeros(n, bool)
         n_replanned = 0
         # Queue rows per device; retries reuse it: no new compilation.
-        nq = planner_host.queue_size(-(-n // self.n_shards), self.config.batch_size)
+        nq = self._reuse(
+            "nq", planner_host.queue_size(-(-n // self.n_shards), self.config.batch_size)
+        )
         for attempt in range(self.config.max_attempts):
             if len(todo) == 0:
                 break
@@ -292,11 +309,12 @@ class BatchedPlanner:
         paths, lengths, iters, solved = state.paths, state.lengths, state.iters, state.solved
         t0 = time.perf_counter()
         longest = max(2, int(np.max(np.asarray(lengths))))
-        width = max(8, 1 << (longest - 1).bit_length())
+        width = self._reuse("width", max(8, 1 << (longest - 1).bit_length()))
         # Shortcut blocks as large as the solved paths of the busiest device need (a power of
         # two of at least 64, at most shortcut_batch): a round costs what its rows cost.
         n_sc = int(np.asarray(solved).reshape(self.n_shards, -1).sum(axis=1).max())
         block = min(self.config.shortcut_batch, max(64, 1 << max(n_sc - 1, 0).bit_length()))
+        block = self._reuse("block", block)
         timing["host_s"] += time.perf_counter() - t0
         paths, lengths = stage(
             f"shortcut:{width}:{block}:{carry}",

@@ -21,7 +21,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from mjx_reorient.batch import rrt, sharding
+from mjx_reorient.batch import rrt, sharding, stage_cache
 from mjx_reorient.batch.backends import CheckFn
 from mjx_reorient.batch.planner_config import BatchedPlannerConfig
 from mjx_reorient.batch.shortcut import shortcut_stage
@@ -39,7 +39,8 @@ class PlannerStages:
         lower, upper: (7,) float32 joint limits for sampling [rad].
         mesh: a 1-D mesh with axis ``"q"``, or None for one device.
 
-    ``compile_s`` sums the seconds spent compiling, over the planner's life.
+    ``compile_s`` sums the seconds spent compiling (or loading a stage from the on-disk stage
+    cache, :mod:`~mjx_reorient.batch.stage_cache`), over the planner's life.
     """
 
     def __init__(
@@ -132,8 +133,29 @@ class PlannerStages:
         compile_s = 0.0
         if fn is None:
             t0 = time.perf_counter()
-            fn = self._fn(name).lower(*args).compile()
+            key = self._disk_key(sig)
+            fn = None if key is None else stage_cache.load(key)
+            if fn is None:
+                fn = self._fn(name).lower(*args).compile()
+                if key is not None:
+                    stage_cache.store(key, fn)
             compile_s = time.perf_counter() - t0
             self._compiled[sig] = fn
             self.compile_s += compile_s
         return fn(*args), compile_s
+
+    def _disk_key(self, sig) -> str | None:
+        """The stage cache's key of a signature, or None (a checker without a key, a mesh)."""
+        if self.check_fn.key is None or self.mesh is not None or stage_cache.folder() is None:
+            return None
+        name, treedef, shapes = sig
+        parts = (
+            name,
+            str(treedef),
+            shapes,
+            repr(sorted(self.config.to_dict().items())),
+            np.asarray(self._lo).tolist(),
+            np.asarray(self._hi).tolist(),
+            self.check_fn.key,
+        )
+        return stage_cache.entry_key(parts)

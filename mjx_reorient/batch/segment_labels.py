@@ -114,7 +114,10 @@ class SegmentLabeller:
             check = mujoco_check_fn(self.checkers)
             self.planner = BatchedPlanner(check, planner_config, device=cpu)
         else:
-            self.planner = BatchedPlanner(self._kernel_check_fn(), planner_config)
+            # The chunks' calls share the largest stage shapes: few compilations per run.
+            self.planner = BatchedPlanner(
+                self._kernel_check_fn(), planner_config, reuse_shapes=True
+            )
         self._audit_rng = np.random.default_rng([self.seed, 10])
 
     def _kernel_check_fn(self):
