@@ -25,6 +25,7 @@ for spec in cold:gpu:${COLD_S:-260} warm:gpu:${WARM_S:-120} cpu:cpu:${CPU_S:-150
     | tee -a "$OUT/steps.txt"
   grep -E "^compile |^rc " "$OUT/$tag.log" | tail -n 30
   cp "/tmp/ls9_$tag/metadata.json" "$OUT/metadata_$tag.json" 2>/dev/null
+  echo "$tag: stage cache entries $(ls /tmp/mjc_s9/stages 2>/dev/null | wc -l)" | tee -a "$OUT/steps.txt"
 done
 python3 - > "$OUT/compare.txt" 2>&1 <<'EOF'
 import glob
