@@ -71,3 +71,23 @@ def test_the_cache_switches_off(monkeypatch, tmp_path, value):
     monkeypatch.setenv("MJX_REORIENT_JAX_CACHE", "off")
     monkeypatch.delenv(stage_cache.ENV)
     assert stage_cache.folder() is None
+
+
+def test_the_kernels_tree_gives_one_key_in_every_build():
+    """mjx.Model's static arrays print with their address; the key must not (a miss per process)."""
+    import jax
+
+    from mjx_reorient.batch import kernel_build as kb
+    from mjx_reorient.world.problem import sample_problem
+    from mjx_reorient.world.scene import Scene
+
+    scene = Scene(sample_problem(1))
+    a, b = (jax.tree_util.tree_structure(kb.make_sphere_kernel(scene, padding=0.0)) for _ in "ab")
+    assert str(a) != str(b)  # the addresses: why str(treedef) cannot be the key
+    assert stage_cache.treedef_text(a) == stage_cache.treedef_text(b)
+    assert "0x" not in stage_cache.treedef_text(a)
+    other = jax.tree_util.tree_structure(kb.make_sphere_kernel(scene, padding=0.0, kinematics="mjx"))
+    assert stage_cache.treedef_text(other) != stage_cache.treedef_text(a)
+    assert stage_cache.treedef_text(jax.tree_util.tree_structure({"x": 1, "y": (2, 3)})) != (
+        stage_cache.treedef_text(jax.tree_util.tree_structure({"x": 1, "z": (2, 3)}))
+    )

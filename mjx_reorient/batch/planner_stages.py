@@ -151,7 +151,7 @@ class PlannerStages:
         name, treedef, shapes = sig
         parts = (
             name,
-            str(treedef),
+            stage_cache.treedef_text(treedef),
             shapes,
             repr(sorted(self.config.to_dict().items())),
             np.asarray(self._lo).tolist(),

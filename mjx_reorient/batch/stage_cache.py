@@ -18,14 +18,16 @@ from __future__ import annotations
 import hashlib
 import os
 import pickle
+import re
 from pathlib import Path
 
 import jax
 import jaxlib
+import numpy as np
 
 from mjx_reorient.batch import compile_cache
 
-__all__ = ["ENV", "folder", "source_hash", "load", "store"]
+__all__ = ["ENV", "folder", "source_hash", "treedef_text", "load", "store"]
 
 ENV = "MJX_REORIENT_STAGE_CACHE"
 """Environment variable: ``off`` (or ``0``, empty) switches the stage cache off."""
@@ -52,6 +54,35 @@ def source_hash() -> str:
             h.update(p.read_bytes())
         _SOURCE.append(h.hexdigest())
     return _SOURCE[0]
+
+
+_ADDRESS = re.compile(r" at 0x[0-9a-fA-F]+")
+
+
+def _aux_text(aux) -> str:
+    """``aux`` (a pytree node's static data) as text that is the same in every process."""
+    if isinstance(aux, (tuple, list)):
+        return "(" + ",".join(_aux_text(a) for a in aux) + ")"
+    arr = aux if isinstance(aux, np.ndarray) else getattr(aux, "array", None)
+    if isinstance(arr, np.ndarray):  # e.g. mjx.Model's static arrays, wrapped for hashing
+        digest = hashlib.sha256(np.ascontiguousarray(arr).tobytes()).hexdigest()[:16]
+        return f"array{arr.shape}{arr.dtype}:{digest}"
+    return _ADDRESS.sub("", repr(aux))
+
+
+def treedef_text(treedef) -> str:
+    """A tree structure as text that is the same in every process for the same structure.
+
+    ``str(treedef)`` is not: mjx.Model's static numpy fields print as objects with their memory
+    address, so a stage taking the kernel's parameters would get a new key in every process. Here
+    every node is its type and its static data, with arrays by content and addresses dropped.
+    """
+    nd = treedef.node_data()
+    if nd is None:
+        return "*"
+    typ, aux = nd
+    kids = ",".join(treedef_text(c) for c in treedef.children())
+    return f"{typ.__module__}.{typ.__qualname__}[{_aux_text(aux)}]({kids})"
 
 
 def entry_key(parts: tuple) -> str:
