@@ -31,6 +31,7 @@ def _fields(r):
     return [np.asarray(getattr(r, k)) for k in ("success", "status", "iterations", "paths")]
 
 
+@pytest.mark.gpu
 def test_a_second_planner_loads_the_stages_without_lowering(monkeypatch, tmp_path):
     monkeypatch.setenv("MJX_REORIENT_JAX_CACHE", str(tmp_path))
     monkeypatch.delenv("JAX_COMPILATION_CACHE_DIR", raising=False)
@@ -91,3 +92,18 @@ def test_the_kernels_tree_gives_one_key_in_every_build():
     assert stage_cache.treedef_text(jax.tree_util.tree_structure({"x": 1, "y": (2, 3)})) != (
         stage_cache.treedef_text(jax.tree_util.tree_structure({"x": 1, "z": (2, 3)}))
     )
+
+
+def test_no_stage_is_stored_on_a_cpu(monkeypatch, tmp_path):
+    """XLA:CPU executables from JAX's persistent cache serialise without their kernels: off there."""
+    import jax
+
+    monkeypatch.setenv("MJX_REORIENT_JAX_CACHE", str(tmp_path))
+    monkeypatch.delenv(stage_cache.ENV, raising=False)
+    assert stage_cache.supported() == (jax.devices()[0].platform != "cpu")
+    if jax.devices()[0].platform != "cpu":
+        pytest.skip("a GPU: the stage cache is on")
+    check = kernel_check_fn(_wall, np.float32(0), chunk=64)._replace(key="test-wall")
+    qs, qg = _queries()
+    assert BatchedPlanner(check, CFG).plan(qs, qg, seed=3).success.any()
+    assert not (tmp_path / "stages").exists()

@@ -146,7 +146,12 @@ class PlannerStages:
 
     def _disk_key(self, sig) -> str | None:
         """The stage cache's key of a signature, or None (a checker without a key, a mesh)."""
-        if self.check_fn.key is None or self.mesh is not None or stage_cache.folder() is None:
+        if (
+            self.check_fn.key is None
+            or self.mesh is not None
+            or stage_cache.folder() is None
+            or not stage_cache.supported()
+        ):
             return None
         name, treedef, shapes = sig
         parts = (

@@ -27,7 +27,7 @@ import numpy as np
 
 from mjx_reorient.batch import compile_cache
 
-__all__ = ["ENV", "folder", "source_hash", "treedef_text", "load", "store"]
+__all__ = ["ENV", "folder", "supported", "source_hash", "treedef_text", "load", "store"]
 
 ENV = "MJX_REORIENT_STAGE_CACHE"
 """Environment variable: ``off`` (or ``0``, empty) switches the stage cache off."""
@@ -42,6 +42,17 @@ def folder() -> Path | None:
         return None
     d = compile_cache.cache_dir()
     return None if d is None else Path(d) / "stages"
+
+
+def supported() -> bool:
+    """Whether stages are stored for this process's device: not on a CPU.
+
+    On XLA:CPU an executable that JAX's persistent cache gave back serialises without its
+    kernels, and the loaded copy fails at its first run (``NOT_FOUND: Function iota.8_kernel``,
+    seen in the test suite); the CPU is not where lowering costs (the MuJoCo C backend is its
+    default), so the cache is a GPU one.
+    """
+    return jax.devices()[0].platform != "cpu"
 
 
 def source_hash() -> str:
