@@ -67,3 +67,19 @@ def box_problem_file(
 def tower_clutter() -> dict:
     """The solver tests' 12 cm tower beside the work area, at (0.3, 0.35)."""
     return box_clutter([0.03, 0.03, 0.06], [0.3, 0.35, 0.06, 1, 0, 0, 0])
+
+
+def solve_anytime(path, budget: float, held_clearance: float | None = None):
+    """``(problem, plan)``: the anytime solver without a model on the problem file ``path``,
+    with the held object's lift/set-down clearance [m] set when given."""
+    from dataclasses import replace
+
+    from mjx_reorient.search.dispatch import solve
+    from mjx_reorient.search.solvers import SolverConfig
+    from mjx_reorient.world.problem import load_problem
+
+    problem = load_problem(path)
+    cfg = SolverConfig(budget=budget)
+    if held_clearance is not None:
+        cfg = replace(cfg, sequence=replace(cfg.sequence, held_clearance=held_clearance))
+    return problem, solve(problem, "anytime", cfg, model="none")

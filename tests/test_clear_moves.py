@@ -7,7 +7,7 @@ from __future__ import annotations
 from pathlib import Path
 
 import pytest
-from problem_files import FLAT, box_clutter, box_problem_file
+from problem_files import FLAT, box_clutter, box_problem_file, solve_anytime
 
 EXT = (0.10, 0.05, 0.022)  # the slab [m]
 
@@ -22,20 +22,6 @@ def _beside_tall_box(folder: Path, gap: float = 0.001) -> Path:
     return box_problem_file(folder, EXT, [*start, *FLAT], goal, [box], "beside_box", "slab")
 
 
-def _solve(path, budget=20.0, held_clearance=None):
-    from dataclasses import replace
-
-    from mjx_reorient.search.dispatch import solve
-    from mjx_reorient.search.solvers import SolverConfig
-    from mjx_reorient.world.problem import load_problem
-
-    problem = load_problem(path)
-    cfg = SolverConfig(budget=budget)
-    if held_clearance is not None:
-        cfg = replace(cfg, sequence=replace(cfg.sequence, held_clearance=held_clearance))
-    return problem, solve(problem, "anytime", cfg, model="none")
-
-
 def test_lift_beside_a_tall_box_is_extended(tmp_path, monkeypatch):
     from mjx_reorient.motion import sequence
     from mjx_reorient.motion.check import check_plan
@@ -44,7 +30,7 @@ def test_lift_beside_a_tall_box_is_extended(tmp_path, monkeypatch):
     path = _beside_tall_box(tmp_path)
     # the vertical lift alone (session 9's held clearance, on by default, lifts away from the
     # box instead: tests/test_held_clearance.py)
-    problem, plan = _solve(path, held_clearance=0.0)
+    problem, plan = solve_anytime(path, 20.0, held_clearance=0.0)
     assert plan.status == "solved", plan.reason
     report = check_plan(plan, problem)
     assert report.ok, report.errors[:3]
@@ -58,7 +44,7 @@ def test_lift_beside_a_tall_box_is_extended(tmp_path, monkeypatch):
     assert max(z) - z[0] > 0.08
     # without the extension every held transit starts in the padding of the box: no plan
     monkeypatch.setattr(sequence, "clear_transit_ends", lambda seq, q, t, lift, tp, dn: (lift, dn))
-    _, before = _solve(path, budget=8.0, held_clearance=0.0)
+    _, before = solve_anytime(path, 8.0, held_clearance=0.0)
     assert before.status == "no_solution"
     assert "transit while holding failed" in before.reason
 
@@ -105,6 +91,6 @@ def test_dev2_split_slab_beside_a_box_is_solved():
     from mjx_reorient.motion.check import check_plan
 
     root = Path(__file__).resolve().parent / "data/issue17_s7/problems/n099_slab.json"
-    problem, plan = _solve(root, budget=10.0)
+    problem, plan = solve_anytime(root, 10.0)
     assert plan.status == "solved", plan.reason
     assert check_plan(plan, problem).ok

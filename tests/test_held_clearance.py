@@ -4,10 +4,10 @@ clutter (motion/held_clearance.py): an object resting 1 mm beside a box leaves i
 from __future__ import annotations
 
 import json
-from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
+from problem_files import solve_anytime
 
 EXT = (0.10, 0.05, 0.022)  # the slab [m]
 
@@ -32,18 +32,6 @@ def _beside_box(folder: Path, gap: float, height: float) -> Path:
     path = folder / "beside_box.json"
     path.write_text(json.dumps(data))
     return path
-
-
-def _solve(path, clearance=None, budget=4.0):
-    from mjx_reorient.search.dispatch import solve
-    from mjx_reorient.search.solvers import SolverConfig
-    from mjx_reorient.world.problem import load_problem
-
-    problem = load_problem(path)
-    cfg = SolverConfig(budget=budget)
-    if clearance is not None:
-        cfg = replace(cfg, sequence=replace(cfg.sequence, held_clearance=clearance))
-    return problem, solve(problem, "anytime", cfg, model="none")
 
 
 def _lift(problem, plan):
@@ -71,7 +59,7 @@ def test_lift_beside_a_box_moves_away(tmp_path, monkeypatch):
 
     monkeypatch.setenv("MJX_REORIENT_CACHE", str(tmp_path / "cache"))
     path = _beside_box(tmp_path, gap=0.001, height=0.06)
-    problem, plan = _solve(path)
+    problem, plan = solve_anytime(path, 4.0)
     assert plan.status == "solved", plan.reason
     assert check_plan(plan, problem).ok
     lift, t_rel, width, xs = _lift(problem, plan)
@@ -82,7 +70,7 @@ def test_lift_beside_a_box_moves_away(tmp_path, monkeypatch):
     dist, _, away = held_clutter_profile(checker, lift[:1], 0.003)
     assert 0.0005 < dist[0] < 0.0015 and away is not None and away[0] < -0.99
     # the old plan: the lift straight up, 1 mm from the box all the way (the rule refuses it)
-    problem, old = _solve(path, clearance=0.0)
+    problem, old = solve_anytime(path, 4.0, held_clearance=0.0)
     assert old.status == "solved" and check_plan(old, problem).ok
     lift, t_rel, width, xs = _lift(problem, old)
     assert abs(xs[-1] - xs[0]) < 1e-3
